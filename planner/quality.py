@@ -388,7 +388,9 @@ def quality_from_json(
         except (TypeError, ValueError):
             raise ValueError(f"{key!r} must be a list of [x, y, z] numbers") from None
         if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
-            raise ValueError(f"{key!r} must be a non-empty list of [x, y, z], got shape {arr.shape}")
+            raise ValueError(
+                f"{key!r} must be a non-empty list of [x, y, z], got shape {arr.shape}"
+            )
         if not np.isfinite(arr).all():
             raise ValueError(f"{key!r} must contain finite numbers")
         return arr
