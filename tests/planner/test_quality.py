@@ -36,7 +36,7 @@ def equator_grasp(n: int = 3, r: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
 def pad_grasp(
     half: float = 0.02, pad: float = 0.01, tilt_deg: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Two parallel-jaw pads, 4 corner points each, on the +-x faces of a cube of half-size h.
+    """Two jaw pads, 4 corner points each, on the +-x faces of a cube of half-size ``half``.
 
     ``tilt_deg`` tilts both faces' normals towards +y (a wedge), so all normals lie
     in the half-space y > 0 when it is positive.
@@ -85,8 +85,8 @@ def test_contact_wrench_by_hand():
     np.testing.assert_allclose(np.linalg.norm(w[:, 1:3], axis=1), mu)
     expected_torque = np.stack([np.zeros(4), -w[:, 2], w[:, 1]], axis=1)  # (1,0,0) x f
     np.testing.assert_allclose(w[:, 3:], expected_torque, atol=1e-15)
-    # The first edge points towards the centre of mass when that is tangential (here it is
-    # not: the normal passes through the centre), so check the off-axis case too.
+    # Off the normal line through the centre of mass, the first edge's tangential part
+    # points towards the centre of mass (here -y), which anchors the polygon to the grasp.
     w = contact_wrenches([[r, 0.05, 0]], [[1, 0, 0]], center=ORIGIN, radius=r, mu=mu, edges=4)
     np.testing.assert_allclose(w[0, :3], [-1.0, -mu, 0.0], atol=1e-12)
     np.testing.assert_allclose(w[0, 3:], np.cross([r, 0.05, 0], [-1.0, -mu, 0.0]) / r)
