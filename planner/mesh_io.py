@@ -158,6 +158,35 @@ def load_mesh(
     )
 
 
+def read_mesh(
+    path: str | Path, *, units: str = "m", limits: ImportLimits = ImportLimits()
+) -> ImportedMesh:
+    """Read and check a mesh file without repairing it: face i stays face i.
+
+    For commands whose output is per face of the input file (``partgrasp
+    segment MESH``). The same format, size, NaN and face-limit checks as
+    :func:`load_mesh` apply; duplicate vertices, degenerate faces, holes and
+    several bodies are left as they are (the SDF copes with them).
+
+    Raises
+    ------
+    MeshImportError : with a one-line message when the file cannot be read.
+    """
+    path = Path(path)
+    if not path.is_file():
+        what = "is a directory, not a file" if path.is_dir() else "not found"
+        raise MeshImportError(f"{path}: {what}")
+    _check_size(path.stat().st_size, limits, path.name)
+    data = path.read_bytes()
+    report: list[str] = []
+    vertices, faces, fmt = _read(data, path.suffix, name=path.name, units=units, limits=limits,
+                                 report=report)
+    import trimesh
+
+    watertight = bool(trimesh.Trimesh(vertices, faces, process=False).is_watertight)
+    return _imported(vertices, faces, report, watertight, fmt, data)
+
+
 def load_mesh_bytes(
     data: bytes,
     file_type: str,
@@ -381,28 +410,9 @@ def _load(
     require_watertight: bool,
 ) -> ImportedMesh:
     """Shared pipeline of :func:`load_mesh` and :func:`load_mesh_bytes`."""
-    if units not in UNIT_SCALE:
-        raise MeshImportError(f"unknown units {units!r}; use one of {', '.join(UNIT_SCALE)}")
     report: list[str] = []
-    fmt = _resolve_format(data, file_type, name, report)
-    vertices, faces = _parse(data, fmt, name, report)
-
-    if not np.isfinite(vertices).all():
-        bad = int(np.count_nonzero(~np.isfinite(vertices).all(axis=1)))
-        raise MeshImportError(f"{name}: NaN or infinite coordinates in {_count(bad, 'vertices')}")
-    if len(faces) > limits.max_faces:
-        raise MeshImportError(
-            f"{name}: mesh has {len(faces)} faces, more than the limit of {limits.max_faces} "
-            "(ImportLimits.max_faces); decimate it first"
-        )
-    if faces.min() < 0 or faces.max() >= len(vertices):
-        raise MeshImportError(f"{name}: faces refer to vertices that do not exist")
-
-    scale = UNIT_SCALE[units]
-    if scale != 1.0:
-        vertices = vertices * scale
-        report.append(f"scaled from {units} to metres (x{scale:g})")
-
+    vertices, faces, fmt = _read(data, file_type, name=name, units=units, limits=limits,
+                                 report=report)
     mesh = _clean(vertices, faces, name, report)
     mesh = _single_body(mesh, name, keep_largest, report)
     _check_extent(float(mesh.extents.max()), units, limits, name)
@@ -422,9 +432,12 @@ def _load(
         )
     for line in report:
         logger.info("%s: %s", name, line)
+    return _imported(mesh.vertices, mesh.faces, report, watertight, fmt, data)
 
-    v_out = np.array(mesh.vertices, dtype=np.float64)
-    f_out = np.array(mesh.faces, dtype=np.int64)
+
+def _imported(vertices, faces, report, watertight, fmt, data) -> ImportedMesh:
+    v_out = np.array(vertices, dtype=np.float64)
+    f_out = np.array(faces, dtype=np.int64)
     v_out.flags.writeable = False
     f_out.flags.writeable = False
     return ImportedMesh(
@@ -435,6 +448,38 @@ def _load(
         source_format=fmt,
         sha256=hashlib.sha256(data).hexdigest(),
     )
+
+
+def _read(
+    data: bytes, file_type: str, *, name: str, units: str, limits: ImportLimits,
+    report: list[str],
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """Parse and check a file without changing its faces; coordinates in metres.
+
+    Returns vertices (V, 3) float64, faces (F, 3) int64 in file order and the
+    format read.
+    """
+    if units not in UNIT_SCALE:
+        raise MeshImportError(f"unknown units {units!r}; use one of {', '.join(UNIT_SCALE)}")
+    fmt = _resolve_format(data, file_type, name, report)
+    vertices, faces = _parse(data, fmt, name, report)
+
+    if not np.isfinite(vertices).all():
+        bad = int(np.count_nonzero(~np.isfinite(vertices).all(axis=1)))
+        raise MeshImportError(f"{name}: NaN or infinite coordinates in {_count(bad, 'vertices')}")
+    if len(faces) > limits.max_faces:
+        raise MeshImportError(
+            f"{name}: mesh has {len(faces)} faces, more than the limit of {limits.max_faces} "
+            "(ImportLimits.max_faces); decimate it first"
+        )
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise MeshImportError(f"{name}: faces refer to vertices that do not exist")
+
+    scale = UNIT_SCALE[units]
+    if scale != 1.0:
+        vertices = vertices * scale
+        report.append(f"scaled from {units} to metres (x{scale:g})")
+    return vertices, faces, fmt
 
 
 def _parse(data: bytes, fmt: str, name: str, report: list[str]) -> tuple[np.ndarray, np.ndarray]:

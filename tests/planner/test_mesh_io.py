@@ -18,6 +18,7 @@ from planner.mesh_io import (
     load_mesh_bytes,
     mesh_from_ply_bytes,
     mesh_to_ply_bytes,
+    read_mesh,
 )
 
 BOX_EXTENTS = (0.1, 0.2, 0.3)  # metres
@@ -441,3 +442,25 @@ def test_store_header_counts_match():
     assert b"element vertex 8\n" in header and b"element face 12\n" in header
     assert len(body) == 8 * 24 + 12 * 13
     assert struct.unpack_from("<B3i", body, 8 * 24) == (3, *_box().faces[0])
+
+
+def test_read_mesh_keeps_every_face_in_file_order(tmp_path):
+    """Per-face outputs (segment MESH --json) must index the file's own faces."""
+    box = _box()
+    corners = box.triangles.reshape(-1, 3)
+    a, b = box.vertices[0], box.vertices[1]
+    vertices = np.vstack([corners, [a, a, b]])
+    faces = np.vstack([np.arange(36).reshape(12, 3), [[36, 37, 38]], [[0, 1, 2]]])
+    path = _write(tmp_path, "dirty.ply", _export(_raw(vertices, faces), "ply"))
+
+    m = read_mesh(path, units="mm")
+
+    np.testing.assert_array_equal(m.faces, faces)
+    np.testing.assert_allclose(m.vertices, vertices * 1e-3)
+    assert not m.watertight  # unmerged corners: open until repaired
+
+
+def test_read_mesh_still_rejects_unreadable_files(tmp_path):
+    path = _write(tmp_path, "bad.ply", b"this is not a mesh at all\n" * 10)
+    with pytest.raises(MeshImportError):
+        read_mesh(path)
