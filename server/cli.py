@@ -1,0 +1,521 @@
+"""The ``partgrasp`` command line.
+
+A thin layer: argument parsing, progress bars and messages live here, the work
+is done by :mod:`server.pipeline` (store + core) and :mod:`planner`. Heavy
+modules are imported inside the command functions so that ``partgrasp --help``
+answers at once.
+
+Every command exits 0 on success, 2 on bad input (with a one-line message on
+stderr, and nothing stored) and 1 on an unexpected failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+log = logging.getLogger("partgrasp")
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one line, exit status 2."""
+
+
+# -- helpers ------------------------------------------------------------------
+
+
+def _parse_counts(items: Sequence[str] | None) -> dict[str, int] | None:
+    """Parse ``CATEGORY=N`` items into a dict, checking names and numbers."""
+    if not items:
+        return None
+    from planner import categories
+
+    counts: dict[str, int] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"--count takes CATEGORY=N, got {item!r}")
+        if name not in categories.CATEGORIES:
+            known = ", ".join(categories.CATEGORIES)
+            raise UsageError(f"--count: unknown category {name!r} (known: {known})")
+        try:
+            n = int(value)
+        except ValueError:
+            raise UsageError(f"--count {item!r}: N must be a whole number") from None
+        if not 0 <= n <= 10_000:
+            raise UsageError(f"--count {item!r}: N must be between 0 and 10000")
+        counts[name] = n
+    return counts
+
+
+def _progress_bar(total: int, desc: str) -> tuple[Callable[[int, int], None], Callable[[], None]]:
+    """A tqdm bar on stderr driven by ``progress(done, total)`` callbacks."""
+    from tqdm import tqdm
+
+    # disable=None: a bar on a terminal, nothing in logs and pipes
+    bar = tqdm(total=total, desc=desc, unit="obj", file=sys.stderr, leave=False, disable=None)
+
+    def update(done: int, total_now: int) -> None:
+        bar.total = total_now
+        bar.n = done
+        bar.refresh()
+
+    return update, bar.close
+
+
+def _open_store(args: argparse.Namespace):
+    from db.store import open_store
+
+    return open_store(args.home)
+
+
+def _write_json(path: str, payload: dict) -> None:
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(payload, indent=None, separators=(",", ":")))
+
+
+# -- dataset ------------------------------------------------------------------
+
+
+def cmd_dataset_generate(args: argparse.Namespace) -> int:
+    from planner import dataset
+
+    counts = _parse_counts(args.count)
+    if counts is None:
+        counts = {name: c.default_count for name, c in _categories().items()}
+    total = sum(counts.values())
+    update, close = _progress_bar(total, "generating")
+    try:
+        objects = dataset.generate_dataset(
+            counts, seed=args.seed, resolution=args.resolution, progress=update
+        )
+    finally:
+        close()
+    manifest = dataset.write_dataset(objects, Path(args.out), fmt=args.format)
+    print(f"wrote {len(objects)} objects to {Path(args.out).resolve()} (manifest {manifest.name})")
+    if args.into_db:
+        from server import pipeline
+
+        with _open_store(args) as store:
+            added, skipped = pipeline.store_generated(store, objects)
+        print(f"stored {added} objects in {store.path} ({skipped} already there)")
+    return 0
+
+
+def _categories():
+    from planner import categories
+
+    return categories.CATEGORIES
+
+
+# -- import -------------------------------------------------------------------
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from planner import mesh_io
+    from server import pipeline
+
+    if args.category not in _categories():
+        known = ", ".join(_categories())
+        raise UsageError(f"unknown category {args.category!r} (known: {known})")
+    limits = mesh_io.ImportLimits(max_faces=args.max_faces)
+    mesh = mesh_io.load_mesh(
+        args.mesh,
+        units=args.units,
+        limits=limits,
+        keep_largest=args.largest_body,
+        require_watertight=args.require_watertight,
+    )
+    name = args.name or Path(args.mesh).stem
+    with _open_store(args) as store:
+        object_id = pipeline.store_imported(store, mesh, name=name, category=args.category)
+    for line in mesh.report:
+        print(f"  {line}")
+    print(
+        f"imported {name!r} as object {object_id} ({len(mesh.faces)} faces, "
+        f"{'watertight' if mesh.watertight else 'NOT watertight'})"
+    )
+    return 0
+
+
+# -- db -----------------------------------------------------------------------
+
+
+def cmd_db_check(args: argparse.Namespace) -> int:
+    with _open_store(args) as store:
+        problems = store.check()
+        path = store.path
+    if problems:
+        for p in problems:
+            print(f"problem: {p}")
+        print(f"{path}: {len(problems)} problem(s)")
+        return 1
+    print(f"{path}: ok (integrity_check, foreign keys and invariants)")
+    return 0
+
+
+def cmd_db_info(args: argparse.Namespace) -> int:
+    with _open_store(args) as store:
+        print(f"database: {store.path}")
+        print(f"schema version: {store.schema_version}")
+        for key, value in store.counts().items():
+            print(f"{key}: {value}")
+    return 0
+
+
+def cmd_objects_list(args: argparse.Namespace) -> int:
+    with _open_store(args) as store:
+        rows = store.list_objects(category=args.category)
+    if not rows:
+        print("no objects (try: partgrasp dataset generate --out DIR --into-db)")
+        return 0
+    print(f"{'id':>5}  {'name':<24} {'category':<13} {'faces':>7}  status")
+    for r in rows:
+        print(f"{r.id:>5}  {r.name:<24} {r.category:<13} {r.n_faces:>7}  {r.status}")
+    return 0
+
+
+# -- segmentation -------------------------------------------------------------
+
+
+def _segmentation_params(args: argparse.Namespace):
+    import math
+
+    from planner.segmentation import SegmentationParams
+
+    if args.clusters < 1 or args.clusters > 20:
+        raise UsageError("--clusters must be between 1 and 20")
+    if not 0.0 <= args.smoothing <= 10.0:
+        raise UsageError("--smoothing must be between 0 and 10")
+    if args.rays < 1 or args.rays > 1000:
+        raise UsageError("--rays must be between 1 and 1000")
+    if not 0.0 < args.cone_angle < 180.0:
+        raise UsageError("--cone-angle must be in (0, 180) degrees")
+    return SegmentationParams(
+        clusters=args.clusters,
+        smoothing=args.smoothing,
+        rays=args.rays,
+        cone_angle=math.radians(args.cone_angle),
+        cgal_compatible=args.cgal_compatible,
+    )
+
+
+def cmd_segment(args: argparse.Namespace) -> int:
+    params = _segmentation_params(args)
+    if (args.mesh is None) == (args.object is None):
+        raise UsageError("give either MESH or --object ID")
+    if args.mesh is not None:
+        if not args.json:
+            raise UsageError("segmenting a mesh file needs --json OUT")
+        from planner import mesh_io
+        from planner.segmentation import segment_mesh
+
+        mesh = mesh_io.read_mesh(args.mesh, units=args.units)
+        seg = segment_mesh(mesh.vertices, mesh.faces, params)
+        _write_json(args.json, seg.to_json_dict())
+        print(
+            f"{len(mesh.faces)} faces -> {seg.n_segments} segments in "
+            f"{sum(seg.time_s.values()):.2f} s; wrote {args.json}"
+        )
+        return 0
+
+    from server import pipeline
+
+    with _open_store(args) as store:
+        obj = pipeline.resolve_object(store, args.object)
+        result = pipeline.segment_object(store, obj.id, params)
+    if args.json:
+        _write_json(args.json, result.segmentation.to_json_dict())
+    named = {k: v for k, v in result.part_of_segment.items() if v is not None}
+    print(
+        f"object {obj.id} ({obj.name}): {result.segmentation.n_segments} segments, "
+        f"{len(named)} mapped to parts, stored as segmentation {result.segmentation_id}"
+    )
+    for seg_id, part in sorted(result.part_of_segment.items()):
+        print(f"  segment {seg_id}: {part or '(for the tutor)'}")
+    return 0
+
+
+# -- hands, planning, quality -------------------------------------------------
+
+
+def cmd_hands_list(args: argparse.Namespace) -> int:
+    from server import pipeline
+
+    with _open_store(args) as store:
+        hands = pipeline.list_hands(store)
+    for h in hands:
+        print(f"{h.name:<16} {h.n_fingers} fingers, {h.n_joints} joints  {h.urdf}")
+    return 0
+
+
+def cmd_hands_add(args: argparse.Namespace) -> int:
+    from server import pipeline
+
+    with _open_store(args) as store:
+        hand = pipeline.add_hand(store, Path(args.urdf), Path(args.descriptor))
+    print(f"registered hand {hand.name!r} ({hand.n_fingers} fingers)")
+    return 0
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from server import pipeline
+
+    if not 1 <= args.grasps <= 10_000:
+        raise UsageError("--grasps must be between 1 and 10000")
+    with _open_store(args) as store:
+        obj = pipeline.resolve_object(store, args.object)
+        update, close = _progress_bar(args.grasps, f"planning {obj.name}/{args.part}")
+        try:
+            report = pipeline.plan_part(
+                store, obj.id, args.part, args.hand, n_grasps=args.grasps, seed=args.seed,
+                progress=update,
+            )
+        finally:
+            close()
+    if args.json:
+        _write_json(args.json, report)
+    stats = report["stats"]
+    print(
+        f"{len(report['grasps'])} stable grasps from {stats['candidates']} candidates "
+        f"({stats['success_rate']:.0%}) on {obj.name}/{args.part} with {args.hand}"
+    )
+    for g in report["grasps"][:10]:
+        print(f"  grasp {g['id']}: epsilon {g['epsilon']:.4f}  contacts {g['n_contacts']}")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from server import pipeline
+
+    with _open_store(args) as store:
+        path = pipeline.render_grasp(
+            store, pipeline.resolve_object(store, args.object).id, args.grasp, Path(args.png),
+            width=args.width, height=args.height,
+        )
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_quality(args: argparse.Namespace) -> int:
+    from planner import quality
+
+    try:
+        data = json.loads(Path(args.contacts).read_text())
+    except FileNotFoundError:
+        raise UsageError(f"no such file: {args.contacts}") from None
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{args.contacts} is not valid JSON: {exc}") from None
+    q = quality.quality_from_json(data, mu=args.mu, edges=args.edges)
+    print(json.dumps({"epsilon": q.epsilon, "force_closure": q.force_closure,
+                      "n_contacts": q.n_contacts, "volume": q.volume}))
+    return 0
+
+
+# -- demo ---------------------------------------------------------------------
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from server import pipeline
+
+    with _open_store(args) as store:
+        pipeline.run_demo(store, hand=args.hand, grasps_per_part=args.grasps, out=sys.stdout)
+    return 0
+
+
+# -- parser -------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="partgrasp",
+        description=(
+            "Part-based grasp planning for familiar objects (after Vahrenkamp et al., "
+            "Humanoids 2016). Data lives in $PARTGRASP_HOME (default "
+            "~/.local/share/partgrasp)."
+        ),
+    )
+    parser.add_argument(
+        "--home", metavar="DIR", default=None,
+        help="data folder (overrides $PARTGRASP_HOME; default ~/.local/share/partgrasp)",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    # demo
+    p = sub.add_parser(
+        "demo", help="run the whole offline pipeline on the generated data set",
+        description=(
+            "Generate the data set into the store if it is empty, segment every object and "
+            "label its parts with the category defaults, and plan grasps for every part."
+        ),
+    )
+    p.add_argument("--hand", default="panda", help="hand to plan with (default: panda)")
+    p.add_argument("--grasps", type=int, default=5, help="stable grasps per part (default 5)")
+    p.set_defaults(func=cmd_demo)
+
+    # dataset
+    p = sub.add_parser("dataset", help="generate the familiar-object data set")
+    dsub = p.add_subparsers(dest="dataset_command", metavar="ACTION", required=True)
+    g = dsub.add_parser(
+        "generate", help="write meshes with per-face ground-truth parts and a manifest",
+        description=(
+            "Generate watertight meshes (metres, canonical frame) of the familiar-object "
+            "categories with the ground-truth part of every face."
+        ),
+    )
+    g.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    g.add_argument("--seed", type=int, default=0, help="data set seed (default 0)")
+    g.add_argument(
+        "--count", action="append", metavar="CATEGORY=N",
+        help="objects of a category (repeatable); without it every category gets its default",
+    )
+    g.add_argument("--format", choices=("ply", "obj"), default="ply", help="mesh file format")
+    g.add_argument("--resolution", type=int, default=48,
+                   help="segments around a circle (default 48)")
+    g.add_argument("--into-db", action="store_true", help="also load the objects into the store")
+    g.set_defaults(func=cmd_dataset_generate)
+
+    # import
+    p = sub.add_parser(
+        "import", help="import a user's mesh (OBJ, STL, PLY, OFF, GLB) into the store",
+        description=(
+            "Validate and repair a mesh (duplicate vertices, degenerate faces, winding, small "
+            "holes), report what was done and store it. Unusable files are refused with a "
+            "one-line error and nothing is stored."
+        ),
+    )
+    p.add_argument("mesh", metavar="MESH")
+    p.add_argument("--category", required=True, help="category the object belongs to")
+    p.add_argument("--name", help="object name (default: the file name)")
+    p.add_argument("--units", choices=("mm", "cm", "m"), default="m", help="units of the file")
+    p.add_argument("--largest-body", action="store_true",
+                   help="keep the largest body of a mesh with several disconnected bodies")
+    p.add_argument("--max-faces", type=int, default=500_000, help="face limit (default 500000)")
+    p.add_argument("--require-watertight", action="store_true",
+                   help="refuse meshes that stay open after repair")
+    p.set_defaults(func=cmd_import)
+
+    # db
+    p = sub.add_parser("db", help="inspect and check the SQLite store")
+    dbsub = p.add_subparsers(dest="db_command", metavar="ACTION", required=True)
+    c = dbsub.add_parser("check", help="PRAGMA integrity_check plus the project's invariants",
+                         description="Exit 0 when the store is sound, 1 listing the problems.")
+    c.set_defaults(func=cmd_db_check)
+    c = dbsub.add_parser("info", help="where the store is, its schema version and row counts")
+    c.set_defaults(func=cmd_db_info)
+
+    # objects
+    p = sub.add_parser("objects", help="list the objects in the store")
+    osub = p.add_subparsers(dest="objects_command", metavar="ACTION", required=True)
+    c = osub.add_parser("list", help="objects with their status")
+    c.add_argument("--category", help="only this category")
+    c.set_defaults(func=cmd_objects_list)
+
+    # segment
+    p = sub.add_parser(
+        "segment", help="segment a mesh into parts with the Shape Diameter Function",
+        description=(
+            "SDF segmentation after Shapira et al. 2008 / CGAL. With MESH it writes --json OUT; "
+            "with --object ID it stores the segmentation and maps segments to the category's "
+            "part names."
+        ),
+    )
+    p.add_argument("mesh", nargs="?", metavar="MESH", help="mesh file to segment")
+    p.add_argument("--object", metavar="ID", help="object id or name in the store")
+    p.add_argument("--clusters", type=int, default=5, help="Gaussian clusters k (default 5)")
+    p.add_argument("--smoothing", type=float, default=0.26,
+                   help="graph-cut smoothness lambda (default 0.26)")
+    p.add_argument("--rays", type=int, default=25, help="rays per face (default 25)")
+    p.add_argument("--cone-angle", type=float, default=120.0,
+                   help="cone opening angle in degrees (default 120 = 2/3 pi)")
+    p.add_argument("--cgal-compatible", action="store_true",
+                   help="follow CGAL step by step instead of the area/length-weighted default")
+    p.add_argument("--units", choices=("mm", "cm", "m"), default="m", help="units of MESH")
+    p.add_argument("--json", metavar="OUT", help="write the per-face result as JSON")
+    p.set_defaults(func=cmd_segment)
+
+    # hands
+    p = sub.add_parser("hands", help="list or register robot hands")
+    hsub = p.add_subparsers(dest="hands_command", metavar="ACTION", required=True)
+    c = hsub.add_parser("list", help="the registered hands")
+    c.set_defaults(func=cmd_hands_list)
+    c = hsub.add_parser("add", help="register a hand from a URDF and a descriptor JSON")
+    c.add_argument("urdf", metavar="URDF")
+    c.add_argument("--descriptor", required=True, metavar="FILE", help="hand descriptor JSON")
+    c.set_defaults(func=cmd_hands_add)
+
+    # plan
+    p = sub.add_parser("plan", help="plan grasps on a labelled part of a stored object")
+    p.add_argument("--object", required=True, metavar="ID", help="object id or name")
+    p.add_argument("--part", required=True, metavar="NAME", help="part name, e.g. handle")
+    p.add_argument("--hand", required=True, metavar="HAND", help="hand name (see hands list)")
+    p.add_argument("--grasps", type=int, required=True, metavar="N", help="stable grasps wanted")
+    p.add_argument("--seed", type=int, default=0, help="planning seed (default 0)")
+    p.add_argument("--json", metavar="OUT", help="write the grasps and statistics as JSON")
+    p.set_defaults(func=cmd_plan)
+
+    # render
+    p = sub.add_parser("render", help="draw a stored grasp on its object as a PNG")
+    p.add_argument("--object", required=True, metavar="ID", help="object id or name")
+    p.add_argument("--grasp", required=True, type=int, metavar="ID", help="grasp id")
+    p.add_argument("--png", required=True, metavar="OUT", help="output PNG")
+    p.add_argument("--width", type=int, default=800)
+    p.add_argument("--height", type=int, default=600)
+    p.set_defaults(func=cmd_render)
+
+    # quality
+    p = sub.add_parser(
+        "quality", help="epsilon and force closure of given contacts",
+        description=(
+            "Ferrari-Canny epsilon (distance from the wrench-space origin to the hull) for "
+            "contacts in a JSON file: points, outward normals, center_of_mass, radius."
+        ),
+    )
+    p.add_argument("--contacts", required=True, metavar="FILE.json")
+    p.add_argument("--mu", type=float, default=None, help="friction coefficient")
+    p.add_argument("--edges", type=int, default=None, help="friction cone edges (default 8)")
+    p.set_defaults(func=cmd_quality)
+
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return args.func(args)
+    except UsageError as exc:
+        print(f"partgrasp: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # user-facing errors from the layers below
+        if _is_user_error(exc):
+            print(f"partgrasp: error: {_message(exc)}", file=sys.stderr)
+            return 2
+        raise
+
+
+def _is_user_error(exc: Exception) -> bool:
+    from server.pipeline import USER_ERRORS
+
+    return isinstance(exc, USER_ERRORS)
+
+
+def _message(exc: Exception) -> str:
+    # KeyError wraps its message in quotes; the others print as they are.
+    if isinstance(exc, KeyError) and exc.args:
+        return str(exc.args[0])
+    return str(exc)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
