@@ -1,0 +1,494 @@
+"""Collision queries between one hand and one static object, in a pybullet DIRECT client.
+
+:class:`GraspSim` owns its physics client. The object is a static concave
+triangle mesh (``GEOM_FORCE_CONCAVE_TRIMESH``) at the identity: the
+simulation's world frame *is* the object frame, so every pose and point
+returned here is in the object frame. The hand is its URDF on a fixed base.
+
+pybullet's concave meshes are hollow surfaces: a hand link wholly inside the
+object touches no triangle and reports no closest point. :meth:`GraspSim.inside`
+(ray parity on the object mesh, through trimesh/embree) covers that case; the
+planner calls it on the start pose and on the result, and in between only moves
+by conservative advancement from a collision-free pose, which cannot cross the
+surface.
+
+Contacts are found with rays rather than pybullet's per-triangle closest
+points, so that a pad resting on one large triangle still gives a patch of
+points: every hand link carries surface samples with outward normals (in its
+URDF link frame); a sample whose ray along its normal meets the object's
+outside within a small window becomes a contact, with the outward normal of
+the object face it hit.
+
+This is the only module that talks to pybullet for collision; quaternions are
+converted here (pybullet order x, y, z, w) and nowhere else in the planner.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from planner.contacts import Contacts
+from planner.hands import HandDescriptor
+
+if TYPE_CHECKING:  # pragma: no cover
+    import trimesh
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SimTolerances:
+    """Lengths in metres used by the collision wrapper."""
+
+    sample_spacing: float = 0.003
+    """Spacing of the contact samples on a link's surface."""
+    max_samples_per_link: int = 600
+    """Upper bound of contact samples per link (large links are sampled more coarsely)."""
+    ray_back: float = 0.002
+    """Contact rays start this far behind the link surface (catches slight overlap)."""
+
+
+TOL = SimTolerances()
+
+
+def pose_to_pb(T: np.ndarray) -> tuple[list[float], list[float]]:
+    """(4, 4) pose -> pybullet ``(position, quaternion xyzw)``."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.asarray(T, dtype=np.float64)
+    return T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+
+
+def pose_from_pb(position, quaternion_xyzw) -> np.ndarray:
+    """pybullet ``(position, quaternion xyzw)`` -> (4, 4) float64 pose."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat(np.asarray(quaternion_xyzw, dtype=np.float64)).as_matrix()
+    T[:3, 3] = position
+    return T
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid (4, 4) transform."""
+    out = np.eye(4)
+    R = T[:3, :3]
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class ClosestPoints:
+    """Closest-point pairs between hand links and the object, object frame.
+
+    Attributes:
+        link: (K,) int64, pybullet link index of the hand (-1 = base link).
+        distance: (K,) float64, signed distance in metres (negative = overlap).
+        point_hand: (K, 3) float64, point on the hand link.
+        point_object: (K, 3) float64, point on the object.
+        normal: (K, 3) float64, unit direction from the object towards the hand.
+    """
+
+    link: np.ndarray
+    distance: np.ndarray
+    point_hand: np.ndarray
+    point_object: np.ndarray
+    normal: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.link)
+
+
+def _shape_mesh(shape, T_link_shape: np.ndarray) -> trimesh.Trimesh:
+    """Collision geometry of one pybullet shape as a trimesh in the URDF link frame."""
+    import pybullet as pb
+    import trimesh
+
+    geom, dims, filename = shape[2], shape[3], shape[4]
+    if geom == pb.GEOM_BOX:
+        m = trimesh.creation.box(extents=dims)
+    elif geom == pb.GEOM_SPHERE:
+        m = trimesh.creation.icosphere(subdivisions=2, radius=dims[0])
+    elif geom == pb.GEOM_CYLINDER:
+        m = trimesh.creation.cylinder(radius=dims[1], height=dims[0], sections=32)
+    elif geom == pb.GEOM_CAPSULE:
+        m = trimesh.creation.capsule(radius=dims[1], height=dims[0], count=[16, 16])
+    elif geom == pb.GEOM_MESH:
+        # pybullet collides a non-concave mesh as its convex hull; sample the same.
+        m = trimesh.load(filename.decode(), force="mesh").convex_hull
+        m.apply_scale(np.asarray(dims, dtype=np.float64))
+    else:
+        raise ValueError(f"unsupported collision geometry type {geom}")
+    m.apply_transform(T_link_shape)
+    return m
+
+
+class GraspSim:
+    """A pybullet DIRECT client with one static object and one hand.
+
+    Args:
+        vertices: (V, 3) float, object vertices, metres, object frame.
+        faces: (F, 3) int, triangles with outward (counter-clockwise) winding.
+        hand: the hand to load.
+
+    Attributes:
+        hand: the :class:`HandDescriptor`.
+        mesh: the object as a ``trimesh.Trimesh`` (rays and inside tests).
+        queries: number of closest-point queries issued so far.
+        rays: number of contact rays cast so far.
+        link_names: name of each hand link by pybullet index + 1 (base first).
+
+    Use as a context manager or call :meth:`close`.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, hand: HandDescriptor) -> None:
+        import pybullet as pb
+        import trimesh
+
+        self._pb = pb
+        self.hand = hand
+        v = np.ascontiguousarray(vertices, dtype=np.float64)
+        f = np.ascontiguousarray(faces, dtype=np.int64)
+        self.mesh = trimesh.Trimesh(v, f, process=False)
+        self.queries = 0
+        self.rays = 0
+        self._cid = pb.connect(pb.DIRECT)
+        try:
+            col = pb.createCollisionShape(
+                pb.GEOM_MESH, vertices=v.tolist(), indices=f.ravel().tolist(),
+                flags=pb.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=self._cid)
+            self.object_id = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col,
+                                                physicsClientId=self._cid)
+            self.hand_id = pb.loadURDF(
+                str(hand.urdf), useFixedBase=True,
+                flags=pb.URDF_USE_IMPLICIT_CYLINDER, physicsClientId=self._cid)
+            # Exact distances: by default pybullet pads convex shapes and the mesh with
+            # collision margins (1-2 mm measured here), which would stop fingers short.
+            for link in range(-1, pb.getNumJoints(self.hand_id, physicsClientId=self._cid)):
+                pb.changeDynamics(self.hand_id, link, collisionMargin=0.0,
+                                  physicsClientId=self._cid)
+            pb.changeDynamics(self.object_id, -1, collisionMargin=0.0, physicsClientId=self._cid)
+            self._index_hand()
+        except Exception:
+            pb.disconnect(self._cid)
+            raise
+        self._T_obj_tcp = np.eye(4)
+        self._q = hand.preshape.copy()
+        self.set_hand(np.eye(4), hand.preshape)
+
+    # -- setup -----------------------------------------------------------------
+    def _index_hand(self) -> None:
+        pb, cid, hid = self._pb, self._cid, self.hand_id
+        n = pb.getNumJoints(hid, physicsClientId=cid)
+        infos = [pb.getJointInfo(hid, i, physicsClientId=cid) for i in range(n)]
+        base = pb.getBodyInfo(hid, physicsClientId=cid)[0].decode()
+        self.link_names = (base, *(info[12].decode() for info in infos))
+        self._link_index = {name: i - 1 for i, name in enumerate(self.link_names)}
+        joint_index = {info[1].decode(): i for i, info in enumerate(infos)}
+        self._parent = np.array([info[16] for info in infos], dtype=np.int64)
+        try:
+            self._pb_joints = [joint_index[name] for name in self.hand.joint_names]
+        except KeyError as err:
+            raise ValueError(f"pybullet did not load joint {err} of {self.hand.urdf}") from None
+
+        # Per link: T_link_com (pybullet reports shapes relative to the inertial frame).
+        self._T_link_com = []
+        for link in range(-1, n):
+            dyn = pb.getDynamicsInfo(hid, link, physicsClientId=cid)
+            self._T_link_com.append(pose_from_pb(dyn[3], dyn[4]))
+        self._T_base_com = self._T_link_com[0]
+
+        # Contact samples and geometry vertices per link, in the URDF link frame.
+        rng = np.random.default_rng(0)  # fixed: the samples are part of the hand model
+        self._samples: list[tuple[np.ndarray, np.ndarray]] = []
+        self._vertices: list[np.ndarray] = []
+        for link in range(-1, n):
+            meshes = [
+                _shape_mesh(s, self._T_link_com[link + 1] @ pose_from_pb(s[5], s[6]))
+                for s in pb.getCollisionShapeData(hid, link, physicsClientId=cid)
+            ]
+            if not meshes:
+                self._samples.append((np.zeros((0, 3)), np.zeros((0, 3))))
+                self._vertices.append(np.zeros((0, 3)))
+                continue
+            pts, nrm = [], []
+            for m in meshes:
+                count = int(np.clip(m.area / TOL.sample_spacing**2, 8, TOL.max_samples_per_link))
+                p, fi = m.sample(count, return_index=True, seed=rng)
+                pts.append(p)
+                nrm.append(m.face_normals[fi])
+            self._samples.append((np.concatenate(pts), np.concatenate(nrm)))
+            self._vertices.append(np.concatenate([m.vertices for m in meshes]))
+
+    # -- lifecycle -------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect the physics client (idempotent)."""
+        if self._cid is not None and self._pb.isConnected(self._cid):
+            self._pb.disconnect(self._cid)
+        self._cid = None
+
+    def __enter__(self) -> GraspSim:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # -- state -----------------------------------------------------------------
+    def link_index(self, name: str) -> int:
+        """pybullet index of hand link ``name`` (-1 = base link)."""
+        try:
+            return self._link_index[name]
+        except KeyError:
+            raise KeyError(f"hand {self.hand.name!r} has no link {name!r}") from None
+
+    def link_descendants(self, name: str) -> list[int]:
+        """pybullet indices of link ``name`` and every link below it in the tree."""
+        root = self.link_index(name)
+        out = [root]
+        for i in range(len(self._parent)):
+            j = i
+            while j >= 0 and j != root:
+                j = int(self._parent[j])
+            if j == root and i != root:
+                out.append(i)
+        return sorted(out)
+
+    def set_hand(self, T_obj_tcp: np.ndarray | None = None, q: np.ndarray | None = None) -> None:
+        """Place the hand.
+
+        Args:
+            T_obj_tcp: (4, 4) float, TCP frame in the object frame; None keeps the pose.
+            q: (J,) float, joint values in ``hand.joint_names`` order (mimic joints
+                are applied); None keeps them.
+        """
+        pb, cid = self._pb, self._cid
+        if T_obj_tcp is not None:
+            self._T_obj_tcp = np.array(T_obj_tcp, dtype=np.float64)
+            T_obj_base = self._T_obj_tcp @ invert(self.hand.T_hand_tcp)
+            pos, quat = pose_to_pb(T_obj_base @ self._T_base_com)
+            pb.resetBasePositionAndOrientation(self.hand_id, pos, quat, physicsClientId=cid)
+        if q is not None:
+            self._q = self.hand.apply_mimic(q)
+            for j, value in zip(self._pb_joints, self._q, strict=True):
+                pb.resetJointState(self.hand_id, j, float(value), physicsClientId=cid)
+
+    @property
+    def T_obj_tcp(self) -> np.ndarray:
+        """(4, 4) current TCP pose in the object frame (a copy)."""
+        return self._T_obj_tcp.copy()
+
+    @property
+    def joints(self) -> np.ndarray:
+        """(J,) current joint values (a copy)."""
+        return self._q.copy()
+
+    def link_poses(self) -> np.ndarray:
+        """(L, 4, 4) float64 URDF link frames in the object frame, base link first."""
+        pb, cid = self._pb, self._cid
+        n = len(self.link_names) - 1
+        out = np.empty((n + 1, 4, 4))
+        out[0] = self._T_obj_tcp @ invert(self.hand.T_hand_tcp)
+        for i, st in enumerate(pb.getLinkStates(self.hand_id, list(range(n)),
+                                                computeForwardKinematics=True,
+                                                physicsClientId=cid)):
+            out[i + 1] = pose_from_pb(st[4], st[5])
+        return out
+
+    def link_vertices(self, links: list[int] | None = None) -> list[np.ndarray]:
+        """Collision-geometry vertices of hand links in the object frame.
+
+        Args:
+            links: pybullet link indices (-1 = base); None = all links.
+
+        Returns:
+            One (n_i, 3) float64 array per requested link.
+        """
+        poses = self.link_poses()
+        links = list(range(-1, len(self.link_names) - 1)) if links is None else links
+        return [self._vertices[k + 1] @ poses[k + 1][:3, :3].T + poses[k + 1][:3, 3]
+                for k in links]
+
+    def finger_links(self) -> list[list[int]]:
+        """pybullet indices of the links each finger moves (declared links and all
+        links below its driven joints), one list per finger."""
+        out = []
+        for f in self.hand.fingers:
+            moving = {self.link_index(name) for name in f.links}
+            for fj in f.joints:
+                child = self.hand.joints[self.hand.joint_index(fj.joint)].child
+                moving.update(self.link_descendants(child))
+            out.append(sorted(moving))
+        return out
+
+    def finger_motion_bounds(self, samples: int = 9) -> np.ndarray:
+        """(n_fingers,) float64: metres any point of a finger moves per unit of its
+        closing parameter ``t``, at most (conservative advancement bound).
+
+        For a revolute joint the bound is the largest distance from the joint
+        origin to the geometry it moves, over ``samples`` poses along the closing
+        motion, times 1.05; for a prismatic joint it is 1. The joints of a finger
+        add up, weighted by their coupling ratios. The hand pose is restored.
+        """
+        if getattr(self, "_motion_bounds", None) is not None:
+            return self._motion_bounds
+        T_keep, q_keep = self.T_obj_tcp, self.joints
+        hand = self.hand
+        tmax = hand.finger_limits()
+        reach = np.zeros(len(hand.fingers))
+        per_joint: list[list[float]] = [[0.0] * len(f.joints) for f in hand.fingers]
+        for s in np.linspace(0.0, 1.0, samples):
+            self.set_hand(np.eye(4), hand.finger_joint_values(s * tmax))
+            poses = self.link_poses()
+            for i, f in enumerate(hand.fingers):
+                for k, fj in enumerate(f.joints):
+                    j = hand.joints[hand.joint_index(fj.joint)]
+                    if j.type == "prismatic":
+                        per_joint[i][k] = 1.0
+                        continue
+                    below = self.link_descendants(j.child)
+                    origin = poses[self.link_index(j.child) + 1][:3, 3]
+                    verts = np.concatenate(self.link_vertices(below))
+                    r = float(np.linalg.norm(verts - origin, axis=1).max()) if len(verts) else 0.0
+                    per_joint[i][k] = max(per_joint[i][k], r)
+        for i, f in enumerate(hand.fingers):
+            reach[i] = 1.05 * sum(fj.ratio * r for fj, r in zip(f.joints, per_joint[i],
+                                                                  strict=True))
+        self.set_hand(T_keep, q_keep)
+        self._motion_bounds = reach
+        return reach
+
+    def hand_reach(self) -> float:
+        """How far (metres) the open hand reaches past its GCP along the approach direction."""
+        T_keep, q_keep = self.T_obj_tcp, self.joints
+        self.set_hand(np.eye(4), self.hand.preshape)
+        verts = np.concatenate(self.link_vertices())
+        self.set_hand(T_keep, q_keep)
+        return float(((verts - self.hand.gcp_tcp) @ self.hand.approach_tcp).max())
+
+    # -- queries ---------------------------------------------------------------
+    def closest(self, distance: float) -> ClosestPoints:
+        """All hand-link / object point pairs closer than ``distance`` metres.
+
+        One pybullet ``getClosestPoints`` query (counted in :attr:`queries`).
+        A concave object reports one pair per nearby triangle.
+        """
+        self.queries += 1
+        res = self._pb.getClosestPoints(self.hand_id, self.object_id, float(distance),
+                                        physicsClientId=self._cid)
+        if not res:
+            z = np.zeros((0, 3))
+            return ClosestPoints(np.zeros(0, dtype=np.int64), np.zeros(0), z, z, z)
+        # pybullet tuple layout: 3 linkIndexA, 5 positionOnA, 6 positionOnB,
+        # 7 contactNormalOnB (B -> A), 8 contactDistance.
+        return ClosestPoints(
+            link=np.fromiter((r[3] for r in res), dtype=np.int64, count=len(res)),
+            distance=np.fromiter((r[8] for r in res), dtype=np.float64, count=len(res)),
+            point_hand=np.array([r[5] for r in res], dtype=np.float64),
+            point_object=np.array([r[6] for r in res], dtype=np.float64),
+            normal=np.array([r[7] for r in res], dtype=np.float64),
+        )
+
+    def link_clearance(self, distance: float) -> np.ndarray:
+        """(L,) float64 smallest distance of each hand link to the object, base first.
+
+        Links farther than ``distance`` get ``+inf``. One query.
+        """
+        cp = self.closest(distance)
+        out = np.full(len(self.link_names), np.inf)
+        np.minimum.at(out, cp.link + 1, cp.distance)
+        return out
+
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """(P,) bool: which points (P, 3), object frame, lie inside the object (ray parity)."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if len(pts) == 0:
+            return np.zeros(0, dtype=bool)
+        return np.asarray(self.mesh.contains(pts), dtype=bool)
+
+    def links_inside(self) -> np.ndarray:
+        """(L,) bool: hand links whose geometry centre lies inside the object.
+
+        A link that crosses the surface is seen by :meth:`closest`; this catches
+        the links that are wholly inside the hollow concave mesh.
+        """
+        centres = np.array([v.mean(axis=0) if len(v) else np.full(3, np.nan)
+                            for v in self.link_vertices()])
+        ok = np.isfinite(centres).all(axis=1)
+        out = np.zeros(len(centres), dtype=bool)
+        out[ok] = self.inside(centres[ok])
+        return out
+
+    def surface_contacts(self, links: list[int], window: float, max_per_link: int) -> Contacts:
+        """Contact patches of the given links with the object.
+
+        Every surface sample of a link casts a ray along its outward normal,
+        starting ``TOL.ray_back`` behind the surface; a first hit on the outside of
+        the object (face normal against the ray) no farther than ``window`` in
+        front of the link surface is a contact. Each link keeps at most
+        ``max_per_link`` of them, picked by farthest-point sampling so the patch's
+        extent (what resists torsion) survives.
+
+        Args:
+            links: pybullet link indices (-1 = base).
+            window: metres in front of the link surface that still count as touching.
+            max_per_link: cap on contacts per link.
+
+        Returns:
+            :class:`Contacts` in the object frame; ``link`` holds pybullet indices.
+        """
+        if not links:
+            return Contacts.empty()
+        poses = self.link_poses()
+        origins, dirs, owner = [], [], []
+        for k in links:
+            pts, nrm = self._samples[k + 1]
+            T = poses[k + 1]
+            n_w = nrm @ T[:3, :3].T
+            origins.append(pts @ T[:3, :3].T + T[:3, 3] - TOL.ray_back * n_w)
+            dirs.append(n_w)
+            owner.append(np.full(len(pts), k, dtype=np.int64))
+        o, d, own = np.concatenate(origins), np.concatenate(dirs), np.concatenate(owner)
+        self.rays += len(o)
+        loc, ray, tri = self.mesh.ray.intersects_location(o, d, multiple_hits=False)
+        if len(ray) == 0:
+            return Contacts.empty()
+        along = np.einsum("ij,ij->i", loc - o[ray], d[ray])
+        fn = self.mesh.face_normals[tri]
+        keep = (along <= TOL.ray_back + window) & (np.einsum("ij,ij->i", fn, d[ray]) < 0.0)
+        loc, fn, lk = loc[keep], fn[keep], own[ray[keep]]
+        sel = []
+        for k in np.unique(lk):
+            idx = np.flatnonzero(lk == k)
+            sel.append(idx[farthest_points(loc[idx], max_per_link)])
+        if not sel:
+            return Contacts.empty()
+        s = np.concatenate(sel)
+        return Contacts(loc[s], fn[s], lk[s])
+
+
+def farthest_points(points: np.ndarray, k: int) -> np.ndarray:
+    """Indices of up to ``k`` of ``points`` (P, 3) by greedy farthest-point sampling.
+
+    Starts from the point farthest from the centroid, so the choice is deterministic.
+    """
+    if len(points) <= k:
+        return np.arange(len(points))
+    d = np.linalg.norm(points - points.mean(axis=0), axis=1)
+    chosen = [int(np.argmax(d))]
+    dist = np.linalg.norm(points - points[chosen[0]], axis=1)
+    for _ in range(k - 1):
+        nxt = int(np.argmax(dist))
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.linalg.norm(points - points[nxt], axis=1))
+    return np.array(chosen)
