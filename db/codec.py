@@ -15,6 +15,7 @@ Tolerances used when validating decoded values are gathered in ``TOL``.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from collections.abc import Mapping
@@ -137,9 +138,18 @@ def from_json(text: str | None) -> Any:
     return None if text is None else json.loads(text)
 
 
-def as_mapping(value: Mapping[str, Any] | None) -> dict[str, Any]:
-    """Copy an optional mapping into a plain dict (``None`` -> ``{}``)."""
-    return {} if value is None else dict(value)
+def as_mapping(value: Any) -> dict[str, Any]:
+    """Copy an optional mapping or dataclass (e.g. a params object) into a plain dict.
+
+    ``None`` -> ``{}``.
+    """
+    if value is None:
+        return {}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.asdict(value)
+    if not isinstance(value, Mapping):
+        raise TypeError(f"expected a mapping or dataclass, got {type(value).__name__}")
+    return dict(value)
 
 
 def sha256_hex(data: bytes) -> str:

@@ -152,14 +152,35 @@ class Store:
         try:
             self._conn.row_factory = sqlite3.Row
             self._conn.execute("PRAGMA foreign_keys = ON")
-            mode = self._conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-            if str(mode).lower() != "wal":
+            mode = self._set_wal(busy_timeout_s)
+            if mode != "wal":
                 logger.warning("journal_mode is %s, not WAL, for %s", mode, self.path)
             self._conn.execute("PRAGMA synchronous = NORMAL")
             migrate.migrate(self._conn)
         except BaseException:
             self._conn.close()
             raise
+
+    def _set_wal(self, timeout_s: float) -> str:
+        """Switch to WAL (persistent in the file) and return the journal mode.
+
+        The switch needs a moment of exclusive access, and SQLite reports
+        "database is locked" at once instead of waiting when several processes
+        open a fresh file together, so retry for up to ``timeout_s``.
+        """
+        mode = str(self._conn.execute("PRAGMA journal_mode").fetchone()[0]).lower()
+        deadline = time.monotonic() + timeout_s
+        while mode != "wal":
+            try:
+                mode = str(self._conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]).lower()
+            except sqlite3.OperationalError as exc:
+                if "locked" not in str(exc) or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.01)
+                continue
+            if mode != "wal":  # e.g. ":memory:" databases cannot use WAL
+                break
+        return mode
 
     # ------------------------------------------------------------------ basics
 
@@ -471,7 +492,7 @@ class Store:
         *,
         segment: np.ndarray,
         sdf: np.ndarray | None,
-        params: Mapping[str, Any] | None,
+        params: Any,
         mode: str,
         parts: Iterable[Mapping[str, Any] | PartRow] | None = None,
         make_current: bool = True,
@@ -480,7 +501,9 @@ class Store:
 
         segment : (n_faces,) int >= 0, segment id per face of the object's mesh
         sdf : (n_faces,) float, finite shape diameter per face in metres, or None
-        params : JSON-able parameters of the algorithm; mode : algorithm/mode name
+        params : JSON-able parameters of the algorithm, a mapping or a dataclass
+            (e.g. ``planner.segmentation.SegmentationParams``) or None
+        mode : name of the algorithm / mode (e.g. ``"sdf_gmm_gc"``, ``"ground_truth"``)
         parts : see ``update_parts``; make_current : make it the object's
             current segmentation (bumps the object's ``version``)
         """
@@ -753,6 +776,7 @@ class Store:
         ids = []
         with self.transaction():
             categories: dict[int, CategoryRow] = {}
+            hands: set[str] = set()
             for r in items:
                 oid = int(r["object_id"])
                 if oid not in categories:
@@ -761,7 +785,11 @@ class Store:
                     raise ValueError(
                         f"{r['part_name']!r} is not a part of {categories[oid].name!r}"
                     )
-                self.get_hand(r["hand"])
+                if r["hand"] not in hands:
+                    hands.add(self.get_hand(r["hand"]).name)
+                sid = r.get("segmentation_id")
+                if sid is not None and self.get_segmentation(sid).object_id != oid:
+                    raise ValueError(f"segmentation {sid} is not of object {oid}")
                 points = np.asarray(r["contact_points"], dtype=np.float64).reshape(-1, 3)
                 normals = np.asarray(r["contact_normals"], dtype=np.float64).reshape(-1, 3)
                 if points.shape != normals.shape:
@@ -852,13 +880,15 @@ class Store:
         ids = []
         with self.transaction():
             cats: dict[str, CategoryRow] = {}
+            hands: set[str] = set()
             for r, qr in zip(items, q, strict=True):
                 cat = cats.get(r["category"]) or self.get_category(r["category"])
                 cats[cat.name] = cat
                 spec = cat.part(r["part_name"]) if r["part_name"] in cat.part_names else None
                 if spec is None:
                     raise ValueError(f"{r['part_name']!r} is not a part of {cat.name!r}")
-                self.get_hand(r["hand"])
+                if r["hand"] not in hands:
+                    hands.add(self.get_hand(r["hand"]).name)
                 label = _check_label(r.get("functional_label") or spec.functional_label)
                 tasks = spec.tasks if r.get("tasks") is None else _check_tasks(r["tasks"])
                 seed, src = r.get("seed"), r.get("source_grasp_id")
@@ -1196,6 +1226,8 @@ class Store:
         from db.checks import check_connection
 
         with self._lock:
+            if self._conn.in_transaction:  # called inside transaction(): check what it sees
+                return check_connection(self._conn)
             self._conn.execute("BEGIN")  # one consistent snapshot
             try:
                 return check_connection(self._conn)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import sqlite3
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -161,6 +163,19 @@ def test_database_at_an_older_version_is_migrated_forward(tmp_path):
         assert s.get_job(job).status == "queued"
 
 
+def test_concurrent_first_opens_migrate_once(tmp_path):
+    path = tmp_path / "race.sqlite"
+
+    def open_and_read(_):
+        with Store(path) as s:
+            return s.schema_version
+
+    with ThreadPoolExecutor(4) as pool:
+        assert list(pool.map(open_and_read, range(4))) == [len(migrations())] * 4
+    with Store(path) as s:
+        assert s.check() == []
+
+
 def test_database_from_newer_code_is_refused(tmp_path):
     path = tmp_path / "new.sqlite"
     conn = sqlite3.connect(path)
@@ -294,9 +309,28 @@ def test_segmentation_and_parts_round_trip(store, rng):
     assert all(p.object_id == oid and p.segmentation_id == sid for p in parts)
     obj = store.get_object(oid)
     assert obj.current_segmentation_id == sid and obj.version == 2 and obj.status == "labelled"
+    # a tutor edits the rows read back (e.g. via dataclasses.replace) and saves them
+    edited = [dataclasses.replace(parts[0], tasks=("use",)), parts[1]]
+    assert store.update_parts(sid, edited, expected_version=1) == 2
+    assert store.list_parts(sid)[0].tasks == ("use",)
+    assert [p.segment_ids for p in store.list_parts(sid)] == [(0,), (1,)]
     face_part, names = store.face_parts(sid)
     np.testing.assert_array_equal(face_part, obj.gt_face_part)
     assert names == obj.gt_part_names
+
+
+def test_segmentation_params_may_be_a_dataclass(store, rng):
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        clusters: int = 5
+        smoothing: float = 0.26
+
+    oid = add_hammer(store, rng)
+    sid = store.add_segmentation(oid, segment=np.zeros(24, int), sdf=None, params=Params(),
+                                 mode="sdf_gmm_gc", make_current=False)
+    seg = store.get_segmentation(sid)
+    assert seg.params == {"clusters": 5, "smoothing": 0.26} and seg.face_sdf is None
+    assert store.get_object(oid).current_segmentation_id is None
 
 
 def test_hands_round_trip(store):
@@ -648,6 +682,11 @@ def _populated(store, rng):
 
 def test_check_is_clean_on_good_data(store, rng):
     _populated(store, rng)
+    assert store.check() == []
+    with pytest.raises(RuntimeError), store.transaction():  # check() sees uncommitted writes
+        store._conn.execute("UPDATE segmentations SET face_sdf = x'00'")
+        assert len(store.check()) == 1
+        raise RuntimeError("roll back")
     assert store.check() == []
 
 
