@@ -127,7 +127,7 @@ def template_row(rng, T, **kw):
 
 def test_fresh_database_is_migrated_to_the_number_of_migrations(tmp_path):
     with Store(tmp_path / "a.sqlite") as s:
-        assert s.schema_version == len(migrations()) == 2
+        assert s.schema_version == len(migrations()) == 3
         tables = {r[0] for r in s._all("SELECT name FROM sqlite_master WHERE type = 'table'")}
     assert {"categories", "category_parts", "meshes", "objects", "segmentations", "parts",
             "hands", "grasps", "templates", "transfer_weights", "evaluations", "jobs",
@@ -157,8 +157,10 @@ def test_database_at_an_older_version_is_migrated_forward(tmp_path):
         conn.execute("SELECT * FROM jobs")
     conn.close()
     with Store(path) as s:
-        assert s.schema_version == 2
+        assert s.schema_version == len(migrations())
         assert s.get_category("hammer").default_count == 3
+        indexes = {r[0] for r in s._all("SELECT name FROM sqlite_master WHERE type = 'index'")}
+        assert {"jobs_status", "templates_by_part"} <= indexes
         job = s.create_job("segment", {"object": 1})
         assert s.get_job(job).status == "queued"
 
