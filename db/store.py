@@ -1215,6 +1215,15 @@ class Store:
             if cur.rowcount == 0:
                 raise NotFound(f"no API key with id {key_id}")
 
+    # ------------------------------------------------------------------ counts
+
+    _COUNTED = ("categories", "objects", "meshes", "segmentations", "parts", "hands", "grasps",
+                "templates", "evaluations", "jobs", "api_keys")
+
+    def counts(self) -> dict[str, int]:
+        """Number of rows of each main table, for ``partgrasp db info``."""
+        return {t: int(self._one(f"SELECT COUNT(*) FROM {t}")[0]) for t in self._COUNTED}
+
     # ------------------------------------------------------------------- check
 
     def check(self) -> list[str]:

@@ -729,3 +729,17 @@ def test_check_reports_corrupted_rows(store, rng):
     assert f"mesh {sha[:12]}: BLOB does not match its sha256" in text
     assert f"grasps row {gid}: foreign key" in text and "hands" in text
     assert len(store.check()) == 5
+
+
+def test_counts_follow_the_rows(tmp_path):
+    import trimesh
+
+    with Store(tmp_path / "c.sqlite") as store:
+        assert store.counts()["objects"] == 0
+        store.ensure_categories(CATEGORIES.values())
+        box = trimesh.creation.box(extents=(0.1, 0.1, 0.3))
+        store.add_object(name="b", category="hammer", vertices=box.vertices, faces=box.faces,
+                         source="imported")
+        counts = store.counts()
+    assert counts["categories"] == len(CATEGORIES)
+    assert counts["objects"] == 1 and counts["meshes"] == 1 and counts["grasps"] == 0
