@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -85,7 +86,9 @@ class GeneratedObject:
     part_names : tuple of str
         The category's part names in category order.
     params : dict
-        JSON-able shape parameters that were drawn (styles, dimensions in metres).
+        JSON-able shape parameters that were drawn: ``styles``, dimensions in
+        metres, and dimensionless factors whose names end in ``_ratio`` or
+        ``_fraction`` (``_deg`` for angles).
     seed : int
         Per-object seed the continuous parameters were drawn from.
     """
@@ -117,24 +120,26 @@ class GeneratedObject:
 def object_seed(seed: int, category: str, index: int) -> int:
     """Per-object seed derived from the data-set seed, the category and the index."""
     ss = np.random.SeedSequence([int(seed), zlib.crc32(category.encode()), int(index)])
-    return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
+    # 32 bits keep the seed exact in JSON readers that use doubles (browsers).
+    return int(ss.generate_state(1, np.uint32)[0])
 
 
 def object_styles(category: str, index: int, seed: int = 0) -> dict[str, str]:
-    """Styles of object ``index``: round-robin per axis with a seed-dependent offset.
+    """Styles of object ``index``: each axis cycles with a seed-dependent offset.
 
-    Axis ``j`` advances by one per object plus one per full cycle of the
-    previous axes, so two axes with equal style counts still meet in every
-    combination.
+    Axis ``j`` takes style ``(index + index // L + offset_j) mod n_j`` with
+    ``L = lcm(n_0, ..., n_j)``: every axis shows all its styles within its
+    first ``n_j`` objects, and for two axes the pairs run through all
+    ``n_0 * n_1`` combinations before any repeats.
     """
     axes = STYLES[category]
     ss = np.random.SeedSequence([int(seed), zlib.crc32(category.encode()), 0x5717E5])
     offsets = ss.generate_state(len(axes))
-    out, period = {}, 0
-    for (axis, names), off in zip(axes.items(), offsets, strict=True):
-        lap = index // period if period else 0
+    out, period = {}, 1
+    for j, ((axis, names), off) in enumerate(zip(axes.items(), offsets, strict=True)):
+        period = math.lcm(period, len(names))
+        lap = index // period if j else 0
         out[axis] = names[(index + lap + int(off)) % len(names)]
-        period = len(names) if not period else period * len(names)
     return out
 
 
@@ -189,8 +194,9 @@ def _end_spacing(z0: float, z1: float, n: int, dense: float = 0.1) -> np.ndarray
     return z0 + (z1 - z0) * ((1 - w) * t + w * c)
 
 
-def _periodic_spacing(z0: float, z1: float, n: int, g0: float, g1: float, pitch: float,
-                      per_pitch: int = 4) -> np.ndarray:
+def _periodic_spacing(
+    z0: float, z1: float, n: int, g0: float, g1: float, pitch: float, per_pitch: int = 4
+) -> np.ndarray:
     """Heights on ``[z0, z1]``: :func:`_end_spacing` outside ``[g0, g1]`` and a uniform
     ``per_pitch`` samples per period inside it, so ripples of period ``pitch``
     are resolved without aliasing."""
@@ -212,43 +218,88 @@ def _hammer(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manif
     if head_style == "mallet":
         hr = d("head_radius", 0.017, 0.028)
         hz, ty, bw = 2 * hr, 2 * hr, 2 * hr
-        top = hr
     else:
         hz = d("head_height", 0.022, 0.032)
         ty = d("head_thickness", 0.021, 0.029)
         bw = d("eye_block_length", 0.026, 0.036)
-        rf = d("face_radius", 0.43, 0.56) * hz
-        top = max(hz / 2, rf)
+        rf = d.set("face_radius", d("face_radius_ratio", 0.43, 0.56) * hz)
+
+    # ---- head, built around z = 0 and lifted so its top is at z = L ----
+    head: list[Manifold] = []
+    if head_style == "mallet":
+        hl = d("head_length", 0.075, 0.115)
+        bulge = d("head_bulge_ratio", 0.0, 0.12)
+        back = d("back_face_ratio", 0.85, 1.0)
+        chamfer = d("face_chamfer_ratio", 0.1, 0.22) * hr
+        x = _end_spacing(-hl / 2, hl / 2, nz, dense=0.2)
+        v = 2 * x / hl
+        rr = hr * (1 + bulge * (1 - v * v)) * np.where(v < 0, back + (1 - back) * (1 + v), 1.0)
+        rr *= _round_end(x + hl / 2, chamfer, 0.8) * _round_end(hl / 2 - x, chamfer, 0.8)
+        head.append(shapes.along_x(shapes.revolve(rr, x, n_segments=nseg)))
+    else:
+        p = d("eye_block_exponent", 2.5, 6.0)
+        block = _mf().Manifold.extrude(
+            _mf().CrossSection([shapes.superellipse(nseg, bw / 2, ty / 2, p)]), hz
+        )
+        head.append(block.translate((0, 0, -hz / 2)))
+        # Striking face: a revolved profile along +x with a neck and a chamfer.
+        face_x = d("face_reach", 0.035, 0.055)
+        rn = d("face_neck_ratio", 0.7, 0.9) * rf
+        ch = d("face_chamfer_ratio", 0.08, 0.2) * rf
+        xs = np.array(
+            [0.0, bw / 2, bw / 2 + 0.45 * (face_x - bw / 2), face_x - 3 * ch, face_x - ch, face_x]
+        )
+        rb0 = 0.48 * min(ty, hz)
+        rs = np.array([rb0, rb0, rn, rf, rf, rf - ch])
+        xx = np.linspace(0, face_x, nz // 2)
+        rr = np.interp(xx, xs, rs)
+        head.append(shapes.along_x(shapes.revolve(rr, xx, n_segments=nseg)))
+        if head_style == "claw":
+            head.append(_claw(d, bw, ty, hz, 0.0, nseg, nz))
+        else:
+            nl = d("peen_neck_length", 0.008, 0.02)
+            rp = d("peen_neck_ratio", 0.55, 0.8) * rb0
+            rball = d("ball_ratio", 0.8, 1.05) * rf
+            x_ball = bw / 2 + nl + 0.8 * rball
+            xx = np.linspace(0.0, x_ball + rball, 2 * nz // 3)
+            zz = np.clip(xx - x_ball, -rball, rball)
+            sphere = np.sqrt(np.maximum(rball**2 - zz**2, 0.0))
+            neck = np.interp(xx, [0, bw / 2, bw / 2 + nl], [rb0, rb0, rp])
+            rr = np.where(xx < x_ball, np.maximum(neck, sphere), sphere)
+            rr[-1] = 0.0
+            peen = shapes.revolve(rr, xx, n_segments=nseg).rotate((0, -90, 0))
+            head.append(peen)
+    top = max(h.bounding_box()[5] for h in head)
     zc = d.set("head_center_z", L - top)
+    head = [h.translate((0.0, 0.0, zc)) for h in head]
 
     # ---- handle (revolved profile, optionally oval) ----
     r0 = d("handle_radius", 0.0115, 0.0155)
-    aspect = d("handle_aspect", 1.3, 1.6) if handle_style == "oval" else d(
-        "handle_aspect", 1.0, 1.15
-    )
+    oval = handle_style == "oval"
+    aspect = d("handle_aspect_ratio", 1.3, 1.6) if oval else d("handle_aspect_ratio", 1.0, 1.15)
     sx, sy = np.sqrt(aspect), 1.0 / np.sqrt(aspect)
     z_top = zc + 0.25 * hz
     z = _end_spacing(0.0, z_top, nz)
     u = z / z_top
     if handle_style == "tapered":
-        k = d("taper", 0.25, 0.45)
+        k = d("taper_ratio", 0.25, 0.45)
         r = r0 * (1.0 + k * (0.5 - u))
     elif handle_style == "flared":
-        f, w = d("flare", 0.22, 0.45), d("flare_length", 0.025, 0.05)
+        f, w = d("flare_ratio", 0.15, 0.35), d("flare_length", 0.025, 0.05)
         r = r0 * (1.0 + f * np.exp(-((z / w) ** 2)))
     elif handle_style == "grip_rings":
-        a, pitch = d("ring_depth", 0.06, 0.11), d("ring_pitch", 0.008, 0.014)
-        grip = d("grip_length", 0.3, 0.5) * z_top
+        a, pitch = d("ring_depth_ratio", 0.06, 0.11), d("ring_pitch", 0.01, 0.016)
+        grip = d("grip_fraction", 0.3, 0.5) * z_top
         z = _periodic_spacing(0.0, z_top, nz, 0.0, grip + pitch, pitch)
         u = z / z_top
         window = 1.0 - _smoothstep((z - grip) / (0.3 * pitch))
         r = r0 * (1.0 + a * window * (0.5 + 0.5 * np.cos(2 * np.pi * z / pitch)) ** 2)
     else:
-        bulge = d("grip_bulge", 0.0, 0.12)
+        bulge = d("grip_bulge_ratio", 0.0, 0.12)
         r = r0 * (1.0 + bulge * np.sin(np.pi * np.clip(u / 0.6, 0, 1)))
     # Neck: the handle thins below the head so its top sits inside the eye.
     fit = 0.4 * min(ty / sy, bw / sx)
-    r_neck = d.set("neck_radius", min(d("neck_fraction", 0.6, 0.85) * r0, fit))
+    r_neck = d.set("neck_radius", min(d("neck_ratio", 0.6, 0.85) * r0, fit))
     neck_len = d("neck_length", 0.03, 0.07)
     z_hb = zc - hz / 2
     s = _smoothstep((z - (z_hb - neck_len)) / neck_len)
@@ -256,78 +307,35 @@ def _hammer(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manif
     r *= _round_end(z, d("butt_round", 0.003, 0.008), 0.55)
     handle = shapes.revolve(r, z, n_segments=nseg).scale((sx, sy, 1.0))
 
-    # ---- head ----
-    head: list[Manifold] = []
-    if head_style == "mallet":
-        hl = d("head_length", 0.075, 0.115)
-        bulge = d("head_bulge", 0.0, 0.12)
-        back = d("back_face_ratio", 0.85, 1.0)
-        chamfer = d("face_chamfer", 0.1, 0.22) * hr
-        x = _end_spacing(-hl / 2, hl / 2, nz, dense=0.2)
-        v = 2 * x / hl
-        rr = hr * (1 + bulge * (1 - v * v)) * np.where(v < 0, back + (1 - back) * (1 + v), 1.0)
-        rr *= _round_end(x + hl / 2, chamfer, 0.8) * _round_end(hl / 2 - x, chamfer, 0.8)
-        head.append(shapes.along_x(shapes.revolve(rr, x, n_segments=nseg)).translate((0, 0, zc)))
-    else:
-        p = d("eye_block_squareness", 2.5, 6.0)
-        block = _mf().Manifold.extrude(
-            _mf().CrossSection([shapes.superellipse(nseg, bw / 2, ty / 2, p)]), hz
-        )
-        head.append(block.translate((0, 0, zc - hz / 2)))
-        # Striking face: a revolved profile along +x with a neck and a chamfer.
-        face_x = d("face_reach", 0.035, 0.055)
-        rn = d("face_neck_ratio", 0.7, 0.9) * rf
-        ch = d("face_chamfer", 0.08, 0.2) * rf
-        xs = np.array([0.0, bw / 2, bw / 2 + 0.45 * (face_x - bw / 2), face_x - 3 * ch,
-                       face_x - ch, face_x])
-        rb0 = 0.48 * min(ty, hz)
-        rs = np.array([rb0, rb0, rn, rf, rf, rf - ch])
-        xx = np.linspace(0, face_x, nz // 2)
-        rr = np.interp(xx, xs, rs)
-        head.append(shapes.along_x(shapes.revolve(rr, xx, n_segments=nseg)).translate((0, 0, zc)))
-        if head_style == "claw":
-            head.append(_claw(d, bw, ty, hz, zc, nseg, nz))
-        else:
-            nl = d("peen_neck_length", 0.008, 0.02)
-            rp = d("peen_neck_radius", 0.55, 0.8) * rb0
-            rball = d("ball_radius", 0.8, 1.05) * rf
-            x_ball = bw / 2 + nl + 0.8 * rball
-            xx = np.linspace(0.0, x_ball + rball, nz)
-            zz = np.clip(xx - x_ball, -rball, rball)
-            sphere = np.sqrt(np.maximum(rball**2 - zz**2, 0.0))
-            neck = np.interp(xx, [0, bw / 2, bw / 2 + nl], [rb0, rb0, rp])
-            rr = np.where(xx < x_ball, np.maximum(neck, sphere), sphere)
-            rr[-1] = 0.0
-            peen = shapes.revolve(rr, xx, n_segments=nseg).rotate((0, -90, 0))
-            head.append(peen.translate((0, 0, zc)))
     return [("handle", handle)] + [("head", h) for h in head]
 
 
 def _claw(d: _Draw, bw: float, ty: float, hz: float, zc: float, nseg: int, nz: int) -> Manifold:
     """Curved, tapered split claw on the ``-x`` side of a hammer head."""
     length = d("claw_length", 0.04, 0.065)
-    curl = np.deg2rad(d("claw_curl_deg", 10.0, 65.0))
+    curl = np.deg2rad(d("claw_curl_deg", 15.0, 65.0))
     s = np.linspace(0.0, length, nz)
     phi = curl * (s / length) ** 1.5
     ds = np.gradient(s)
     x = -(bw / 2 - TOL.embed) - np.cumsum(np.cos(phi) * ds) + ds[0]
     zz = zc - np.cumsum(np.sin(phi) * ds) + ds[0] * np.sin(phi[0])
     path = np.column_stack([x, np.zeros_like(x), zz])
-    tip_h = d("claw_tip_height", 0.12, 0.25) * hz
-    tip_w = d("claw_tip_width", 0.7, 0.95) * ty
+    tip_h = d("claw_tip_height_ratio", 0.12, 0.25) * hz
+    tip_w = d("claw_tip_width_ratio", 0.7, 0.95) * ty
     t = s / length
-    scale = np.column_stack([(1 - t) * 0.95 * hz / 2 + t * tip_h / 2,
-                             (1 - t) * 0.95 * ty / 2 + t * tip_w / 2])
+    scale = np.column_stack(
+        [(1 - t) * 0.95 * hz / 2 + t * tip_h / 2, (1 - t) * 0.95 * ty / 2 + t * tip_w / 2]
+    )
     section = shapes.superellipse(max(16, nseg // 2), 1.0, 1.0, 4.0)
     claw = shapes.sweep(path, section, scale=scale)
     # V-shaped slot between the two claws, swept along the claw's centre line
     # and run past the tip so the cut goes through.
-    root = d("claw_slot_root", 0.2, 0.45)
+    root = d("claw_slot_root_fraction", 0.2, 0.45)
     k0 = int(root * (len(s) - 1))
     ext = path[-1] + (path[-1] - path[-2]) / np.linalg.norm(path[-1] - path[-2]) * 0.01
     slot_path = np.concatenate([path[k0:], ext[None]], axis=0)
     m = len(slot_path)
-    slot_w = d("claw_slot_width", 0.15, 0.3) * ty
+    slot_w = d("claw_slot_width_ratio", 0.15, 0.3) * ty
     ts = np.linspace(0.0, 1.0, m)
     slot_scale = np.column_stack([np.full(m, hz), 0.05 * ty + ts * slot_w])
     slot = shapes.sweep(slot_path, shapes.superellipse(16, 1.0, 0.5, 2.0), scale=slot_scale)
@@ -346,27 +354,29 @@ def _screwdriver(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, 
     rh = d("handle_radius", 0.011, 0.017)
     rs = d("shaft_radius", 0.0022, 0.004)
     tip_len = d("tip_length", 0.008, 0.016)
-    nose = d("nose_length", 0.15, 0.3) * Lh
+    nose = d("nose_fraction", 0.15, 0.3) * Lh
     r_ferrule = max(2.2 * rs, 0.0045)
 
     z = _end_spacing(0.0, Lh, nz)
     u = z / Lh
     style = styles["handle"]
     if style == "bulbous":
-        c, w, a = d("bulb_center", 0.3, 0.5), d("bulb_width", 0.2, 0.35), d("bulb", 0.15, 0.35)
+        c = d("bulb_center_fraction", 0.3, 0.5)
+        w = d("bulb_width_fraction", 0.2, 0.35)
+        a = d("bulb_ratio", 0.15, 0.35)
         r = rh * (0.85 + a * np.exp(-(((u - c) / w) ** 2)))
     elif style == "waisted":
-        c, a = d("waist_center", 0.45, 0.65), d("waist", 0.1, 0.22)
+        c, a = d("waist_center_fraction", 0.45, 0.65), d("waist_ratio", 0.1, 0.22)
         r = rh * (1.0 - a * np.exp(-(((u - c) / 0.18) ** 2)))
     else:
-        r = rh * (1.0 + d("handle_taper", -0.08, 0.08) * (0.5 - u))
+        r = rh * (1.0 + d("handle_taper_ratio", -0.08, 0.08) * (0.5 - u))
     s = _smoothstep((z - (Lh - nose)) / nose)
     r = r * (1 - s) + r_ferrule * s
-    r *= _round_end(z, d("butt_round", 0.25, 0.6) * rh, 0.45)
+    r *= _round_end(z, d("butt_round_ratio", 0.25, 0.6) * rh, 0.45)
     handle = shapes.revolve(r, z, n_segments=nseg)
     if style == "fluted":
-        k = int(round(d("flutes", 4.5, 8.49)))
-        depth = d("flute_depth", 0.07, 0.14)
+        k = d.set("flutes", int(round(d("flutes", 4.5, 8.49))))
+        depth = d("flute_depth_ratio", 0.07, 0.14)
         phase = d("flute_phase", 0.0, 2 * np.pi / k)
         z0, z1 = 0.12 * Lh, Lh - 1.1 * nose
 
@@ -379,20 +389,23 @@ def _screwdriver(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, 
     shaft: list[Manifold] = []
     z_s0, z_s1 = Lh - 0.5 * nose, L - tip_len
     nseg_s = shapes.segments(res, 0.5)
-    shaft.append(mf.Manifold.cylinder(z_s1 - z_s0 + TOL.embed, rs, rs, nseg_s).translate(
-        (0, 0, z_s0)))
+    shaft.append(
+        mf.Manifold.cylinder(z_s1 - z_s0, rs, rs, nseg_s).translate((0, 0, z_s0))
+    )
     if d.flag("bolster", 0.5):
         bl = d("bolster_length", 0.006, 0.012)
-        shaft.append(mf.Manifold.cylinder(bl + 0.5 * nose, 1.9 * rs, 1.9 * rs, 6).translate(
-            (0, 0, z_s0)))
+        shaft.append(
+            mf.Manifold.cylinder(bl + 0.5 * nose, 1.9 * rs, 1.9 * rs, 6).translate((0, 0, z_s0))
+        )
     ring = np.column_stack([rs * shapes.circle(nseg_s), np.full(nseg_s, z_s1)])
     if styles["tip"] == "flat":
-        w, th = d("blade_width", 1.9, 2.5) * rs, d("blade_thickness", 0.0005, 0.0009)
-        edge = np.array([[w / 2, th / 2, L], [-w / 2, th / 2, L], [w / 2, -th / 2, L],
-                         [-w / 2, -th / 2, L]])
+        w, th = d("blade_width_ratio", 1.9, 2.5) * rs, d("blade_thickness", 0.0005, 0.0009)
+        edge = np.array(
+            [[w / 2, th / 2, L], [-w / 2, th / 2, L], [w / 2, -th / 2, L], [-w / 2, -th / 2, L]]
+        )
         shaft.append(shapes.hull(np.concatenate([ring, edge])))
     else:
-        wing = d("phillips_wing", 0.3, 0.45) * rs
+        wing = d("phillips_wing_ratio", 0.3, 0.45) * rs
         th = 0.35 * rs
         for axis in (0, 1):
             e = np.zeros((4, 3))
@@ -412,7 +425,8 @@ def _flashlight(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, M
     nz = shapes.segments(res, 1.0)
     L = d("length", 0.13, 0.34)
     rb = d("body_radius", 0.011, 0.02)
-    Lhd = d.set("head_length", float(np.clip(d("head_fraction", 0.18, 0.32) * L, 0.025, 0.09)))
+    Lhd = d("head_length_fraction", 0.18, 0.32) * L
+    Lhd = d.set("head_length", float(np.clip(Lhd, 0.025, 0.09)))
     Lb = L - Lhd
 
     # ---- body ----
@@ -420,28 +434,27 @@ def _flashlight(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, M
     z = _end_spacing(0.0, Lb + min(0.004, 0.3 * Lhd), nz)
     u = z / Lb
     if body_style == "tapered":
-        k = d("tail_ratio", 0.78, 0.92)
+        k = d("tail_radius_ratio", 0.78, 0.92)
         r = rb * (k + (1 - k) * np.clip(u, 0, 1))
     elif body_style == "grip_rings":
-        a, pitch = d("groove_depth", 0.05, 0.1), d("groove_pitch", 0.007, 0.013)
-        g0, g1 = d("grip_start", 0.15, 0.3) * Lb, d("grip_end", 0.6, 0.85) * Lb
-        z = _periodic_spacing(0.0, Lb + min(0.004, 0.3 * Lhd), nz, g0 - pitch, g1 + pitch,
-                              pitch)
+        a, pitch = d("groove_depth_ratio", 0.05, 0.1), d("groove_pitch", 0.007, 0.013)
+        g0, g1 = d("grip_start_fraction", 0.15, 0.3) * Lb, d("grip_end_fraction", 0.6, 0.85) * Lb
+        z = _periodic_spacing(0.0, Lb + min(0.004, 0.3 * Lhd), nz, g0 - pitch, g1 + pitch, pitch)
         u = z / Lb
         win = _smoothstep((z - g0) / pitch) * _smoothstep((g1 - z) / pitch)
         r = rb * (1 - a * win * (0.5 - 0.5 * np.cos(2 * np.pi * (z - g0) / pitch)) ** 2)
     elif body_style == "faceted":
         r = np.full_like(z, rb)
     else:
-        r = rb * (1.0 + d("body_bulge", -0.05, 0.06) * np.sin(np.pi * np.clip(u, 0, 1)))
-    r *= _round_end(z, d("tail_round", 0.2, 0.6) * rb, 0.6)
+        r = rb * (1.0 + d("body_bulge_ratio", -0.05, 0.06) * np.sin(np.pi * np.clip(u, 0, 1)))
+    r *= _round_end(z, d("tail_round_ratio", 0.2, 0.6) * rb, 0.6)
     r_top = float(r[-1])
     body = [shapes.revolve(r, z, n_segments=nseg)]
     if body_style == "faceted":
         # Polygonal grip section: a low-segment revolve between round end caps.
-        k = int(round(d("facets", 5.5, 8.49)))
-        f0, f1 = d("facet_start", 0.1, 0.25) * Lb, d("facet_end", 0.6, 0.9) * Lb
-        rk = rb * d("facet_radius", 1.03, 1.1) / np.cos(np.pi / k)
+        k = d.set("facets", int(round(d("facets", 5.5, 8.49))))
+        f0, f1 = d("facet_start_fraction", 0.1, 0.25) * Lb, d("facet_end_fraction", 0.6, 0.9) * Lb
+        rk = rb * d("facet_radius_ratio", 1.03, 1.1) / np.cos(np.pi / k)
         body.append(mf.Manifold.cylinder(f1 - f0, rk, rk, k).translate((0, 0, f0)))
         r_top = max(r_top, rk) if f1 > Lb - 0.005 else r_top
     if d.flag("switch", 0.5):
@@ -479,7 +492,7 @@ def _flashlight(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, M
         rr = r_start + (rh - r_start) * _smoothstep(v / flare)
         fin = (v > 0.15) & (v < 0.75)
         rr = rr * (1 - 0.06 * fin * (0.5 - 0.5 * np.cos(2 * np.pi * (zh - Lb) / pitch)))
-    rr *= _round_end(L - zh, d("bezel_round", 0.1, 0.3) * rh, 0.85)
+    rr *= _round_end(L - zh, d("bezel_round_ratio", 0.1, 0.3) * rh, 0.85)
     head = shapes.revolve(rr, zh, n_segments=nseg)
     lens_r = d("lens_ratio", 0.75, 0.88) * rh
     depth = d("lens_depth", 0.0015, 0.005)
@@ -509,37 +522,40 @@ def _spray_bottle(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str,
     z = _end_spacing(0.0, body_h, nz)
     u = z / body_h
     if style == "waisted":
-        w, c = d("waist", 0.12, 0.22), d("waist_center", 0.4, 0.6)
+        w, c = d("waist_ratio", 0.12, 0.22), d("waist_center_fraction", 0.4, 0.6)
         r = R * (1 - w * np.exp(-(((u - c) / 0.18) ** 2)))
     else:
-        r = R * (1 + d("wall_bulge", -0.03, 0.05) * np.sin(np.pi * u))
+        r = R * (1 + d("wall_bulge_ratio", -0.03, 0.05) * np.sin(np.pi * u))
     s = _smoothstep((z - (body_h - shoulder)) / shoulder)
     r = r * (1 - s) + rn * s
     r *= _round_end(z, d("base_round", 0.006, 0.014), 0.7)
     bottle = shapes.revolve(r, z, n_segments=nseg)
     if style == "flat":
-        bottle = bottle.scale((d("flat_x", 1.05, 1.2), d("flat_y", 0.5, 0.7), 1.0))
+        bottle = bottle.scale((d("flat_x_ratio", 1.05, 1.2), d("flat_y_ratio", 0.5, 0.7), 1.0))
     z_c0 = body_h + neck_h
     neck = mf.Manifold.cylinder(neck_h + 0.004 + TOL.embed, rn, rn, nseg).translate(
-        (0, 0, body_h - 0.004))
+        (0, 0, body_h - 0.004)
+    )
 
     # ---- trigger head ----
     rc = rn * d("collar_ratio", 1.15, 1.35)
     z_c1 = z_c0 + collar_h
     collar = mf.Manifold.cylinder(collar_h + TOL.embed, rc, rc, nseg).translate((0, 0, z_c0))
-    xr = rc * d("rear_overhang", 0.9, 1.3)
-    xfb = max(d("front_bottom", 0.5, 0.85) * d("front_reach", 0.032, 0.05), rc + 0.013)
+    xr = rc * d("rear_overhang_ratio", 0.9, 1.3)
+    xfb = max(d("front_bottom_ratio", 0.5, 0.85) * d("front_reach", 0.032, 0.05), rc + 0.013)
     xf = d.set("front_reach_final", max(d.params["front_reach"], xfb + 0.006))
-    drop = d("top_drop", 0.0, 0.4) * housing_h
+    drop = d("top_drop_fraction", 0.0, 0.4) * housing_h
     ty = d("housing_width", 0.02, 0.03)
-    poly = np.array([
-        [-xr, z_c1 - TOL.embed],
-        [xfb, z_c1 - TOL.embed],
-        [xf, z_c1 + 0.35 * housing_h],
-        [xf, Lt - drop],
-        [-0.7 * xr, Lt],
-        [-xr, Lt - 0.3 * housing_h],
-    ])
+    poly = np.array(
+        [
+            [-xr, z_c1 - TOL.embed],
+            [xfb, z_c1 - TOL.embed],
+            [xf, z_c1 + 0.35 * housing_h],
+            [xf, Lt - drop],
+            [-0.7 * xr, Lt],
+            [-xr, Lt - 0.3 * housing_h],
+        ]
+    )
     housing = shapes.extrude_xz(poly, ty)
     rnoz = d("nozzle_radius", 0.003, 0.0055)
     lnoz = d("nozzle_length", 0.004, 0.01)
@@ -550,8 +566,8 @@ def _spray_bottle(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str,
 
     tstyle = styles["trigger"]
     th = d("trigger_thickness", 0.004, 0.007)
-    tw = d("trigger_width", 0.02, 0.026) if tstyle == "double" else d(
-        "trigger_width", 0.012, 0.02)
+    wide = tstyle == "double"
+    tw = d("trigger_width", 0.02, 0.026) if wide else d("trigger_width", 0.012, 0.02)
     x_t = rc + 0.004 + th / 2 + d("trigger_offset", 0.0, 0.004)
     x_t = min(x_t, xfb - th)
     z_t0 = z_c1 + 0.25 * housing_h
@@ -569,9 +585,7 @@ def _spray_bottle(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str,
     tx = x_t + np.concatenate([[0.0], np.cumsum(np.sin(phi[1:]) * ds)])
     tz = z_t0 - np.concatenate([[0.0], np.cumsum(np.cos(phi[1:]) * ds)])
     path = np.column_stack([tx, np.zeros_like(tx), tz])
-    trigger = shapes.sweep(
-        path, shapes.superellipse(max(16, nseg // 2), th / 2, tw / 2, 4.0)
-    )
+    trigger = shapes.sweep(path, shapes.superellipse(max(16, nseg // 2), th / 2, tw / 2, 4.0))
     return [("bottle", bottle), ("bottle", neck)] + [
         ("trigger_head", m) for m in (collar, housing, nozzle, trigger)
     ]
@@ -590,17 +604,17 @@ def _mug(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manifold
 
     profile = styles["profile"]
     if profile == "tapered":
-        k = d("base_ratio", 0.72, 0.88)
+        k = d("base_radius_ratio", 0.72, 0.88)
 
         def Rz(zv):
             return R * (k + (1 - k) * zv / H)
     elif profile == "barrel":
-        b = d("barrel", 0.08, 0.16)
+        b = d("barrel_ratio", 0.08, 0.16)
 
         def Rz(zv):
             return R * (1 - b + 4 * b * (zv / H) * (1 - zv / H))
     else:
-        flare = d("flare", -0.03, 0.05)
+        flare = d("flare_ratio", -0.03, 0.05)
 
         def Rz(zv):
             return R * (1 + flare * zv / H)
@@ -626,7 +640,7 @@ def _mug(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manifold
     hw = d("handle_width", 0.008, 0.015)
     ht = d("handle_thickness", 0.006, 0.011)
     z_top = H - d("handle_top_gap", 0.008, 0.02) - ht / 2
-    z_bot = max(tb + ht / 2 + 0.004, d("handle_bottom", 0.12, 0.32) * H)
+    z_bot = max(tb + ht / 2 + 0.004, d("handle_bottom_fraction", 0.12, 0.32) * H)
     z_bot = d.set("handle_bottom_z", min(z_bot, z_top - 0.035))
     b = 0.5 * (z_top - z_bot)
     zc = 0.5 * (z_top + z_bot)
@@ -635,25 +649,26 @@ def _mug(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manifold
     reach = d("handle_reach", 0.017, 0.03)
     hstyle = styles["handle"]
     if hstyle == "round":
-        egg = d("handle_egg", -0.25, 0.25)
+        egg = d("handle_egg_ratio", -0.25, 0.25)
         th_ = np.linspace(np.pi / 2, -np.pi / 2, 64)
         loop = np.column_stack(
             [x0 + reach * np.cos(th_) * (1 + egg * np.sin(th_)), zc + b * np.sin(th_)]
         )
     elif hstyle == "d_shaped":
-        straight = d("handle_straight", 0.15, 0.45) * reach
-        straight = d.set("handle_straight_final",
-                         float(max(0.0, min(straight, reach - np.sqrt(0.8 * ht * b)))))
+        straight = d("handle_straight_fraction", 0.15, 0.45) * reach
+        straight = d.set(
+            "handle_straight", float(max(0.0, min(straight, reach - np.sqrt(0.8 * ht * b))))
+        )
         th_ = np.linspace(np.pi / 2, -np.pi / 2, 64)
         arc = np.column_stack(
             [x0 + straight + (reach - straight) * np.cos(th_), zc + b * np.sin(th_)]
         )
         loop = np.concatenate([[[x0, z_top]], arc, [[x0, z_bot]]])
     else:
-        rc = d.set("handle_corner", float(min(max(0.8 * ht, d("handle_corner_drawn", 0.005,
-                                                                        0.009)),
-                                              0.9 * min(reach, b))))
-        slant = d("handle_slant", -0.2, 0.2) * reach
+        # Corner radius above the half thickness, or the swept tube folds over.
+        rc = max(0.8 * ht, d("handle_corner_drawn", 0.005, 0.009))
+        rc = d.set("handle_corner", float(min(rc, 0.9 * min(reach, b))))
+        slant = d("handle_slant_fraction", -0.2, 0.2) * reach
         a1 = np.linspace(np.pi / 2, 0.0, 12)
         a2 = np.linspace(0.0, -np.pi / 2, 12)
         xo_t, xo_b = x0 + reach + slant / 2, x0 + reach - slant / 2
@@ -664,8 +679,8 @@ def _mug(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manifold
     loop = np.concatenate([ends[:1], loop, ends[1:]])
     loop = shapes.resample_polyline(loop, shapes.segments(res, 1.25))
     path = np.column_stack([loop[:, 0], np.zeros(len(loop)), loop[:, 1]])
-    section = shapes.superellipse(max(16, nseg // 2), ht / 2, hw / 2, d("handle_section_p",
-                                                                         2.0, 3.5))
+    p = d("handle_section_exponent", 2.0, 3.5)
+    section = shapes.superellipse(max(16, nseg // 2), ht / 2, hw / 2, p)
     handle = shapes.sweep(path, section)
     return [("body", body), ("handle", handle)]
 
@@ -746,6 +761,29 @@ def generate_object(
     )
 
 
+def part_meshes(
+    category: str, index: int, seed: int = 0, *, resolution: int = 48
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Each part of object ``index`` as its own closed solid, before the union.
+
+    Same parameters as :func:`generate_object`. Returns ``{part name:
+    (vertices (V, 3) float64 metres, faces (F, 3) int64)}``; the faces of the
+    generated object labelled with a part lie on that part's surface, which
+    makes this the reference for checking labels and for measuring parts.
+    """
+    cat = categories.get(category)
+    oseed = object_seed(seed, category, index)
+    styles = object_styles(category, index, seed)
+    draw = _Draw(np.random.default_rng(oseed), {})
+    pieces = _BUILDERS[category](draw, styles, int(resolution))
+    out = {}
+    for part in cat.part_names:
+        own = [(0, m) for p, m in pieces if p == part]
+        v, f, _ = shapes.to_arrays(own)
+        out[part] = (v, f)
+    return out
+
+
 def default_counts() -> dict[str, int]:
     """Default number of objects per category (the paper's data set, 68 objects)."""
     return {name: cat.default_count for name, cat in categories.CATEGORIES.items()}
@@ -789,8 +827,9 @@ def write_dataset(
 
     Layout: ``out_dir/<category>/<name>.<fmt>``, ``out_dir/<category>/<name>.parts.json``
     and ``out_dir/manifest.json``. Face ``i`` of each mesh file is face ``i`` of
-    the object (trimesh writes faces in order and ``process=False`` keeps it from
-    merging anything), so ``face_parts[i]`` labels it.
+    the object, so ``face_parts[i]`` labels it: PLY is written here as binary
+    with float64 vertices (exact round trip), OBJ through trimesh with 10
+    decimals and without any merging.
 
     Parameters
     ----------
@@ -801,7 +840,7 @@ def write_dataset(
         Generator seed to record in the manifest; by default the ``dataset_seed``
         the objects were generated with (``None`` if they disagree).
     """
-    import trimesh
+    import trimesh  # lazy: only the writer needs it
 
     if fmt not in ("ply", "obj"):
         raise ValueError(f"unsupported mesh format {fmt!r} (use 'ply' or 'obj')")
@@ -813,8 +852,11 @@ def write_dataset(
         cat_dir.mkdir(exist_ok=True)
         mesh_path = cat_dir / f"{obj.name}.{fmt}"
         parts_path = cat_dir / f"{obj.name}.parts.json"
-        mesh = trimesh.Trimesh(obj.vertices, obj.faces, process=False, validate=False)
-        mesh.export(mesh_path, file_type=fmt)
+        if fmt == "ply":
+            _write_ply(mesh_path, obj.vertices, obj.faces)
+        else:
+            mesh = trimesh.Trimesh(obj.vertices, obj.faces, process=False, validate=False)
+            mesh.export(mesh_path, file_type="obj", digits=10, include_normals=False)
         names = np.asarray(obj.part_names, dtype=object)[obj.face_part].tolist()
         parts = {
             "name": obj.name,
@@ -847,3 +889,22 @@ def write_dataset(
     path = out_dir / "manifest.json"
     path.write_text(json.dumps(manifest, indent=1))
     return path
+
+
+def _write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Binary little-endian PLY with float64 vertices ``(V, 3)`` and int32 faces ``(F, 3)``,
+    written in the given order."""
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment PartGrasp generated object, metres\n"
+        f"element vertex {len(vertices)}\n"
+        "property double x\nproperty double y\nproperty double z\n"
+        f"element face {len(faces)}\n"
+        "property list uchar int vertex_indices\nend_header\n"
+    )
+    face_rec = np.empty(len(faces), dtype=[("n", "u1"), ("v", "<i4", (3,))])
+    face_rec["n"] = 3
+    face_rec["v"] = faces
+    with open(path, "wb") as fh:
+        fh.write(header.encode("ascii"))
+        fh.write(np.ascontiguousarray(vertices, dtype="<f8").tobytes())
+        fh.write(face_rec.tobytes())

@@ -33,6 +33,10 @@ class Tolerances:
     """Smallest radius a profile may take off the axis (avoids degenerate fans)."""
     min_segments: int = 12
     """Fewest segments around a circle whatever the requested resolution."""
+    position: float = 1e-7
+    """Accuracy of vertex positions: manifold3d's CrossSection (Clipper2) rounds
+    2-D coordinates to 1e-8, so revolved and extruded vertices sit within this of
+    their nominal place."""
 
 
 TOL = Tolerances()
@@ -66,9 +70,7 @@ def revolve(r: np.ndarray, z: np.ndarray, *, n_segments: int) -> Manifold:
     """
     r = np.maximum(np.asarray(r, dtype=np.float64), TOL.min_radius)
     z = np.asarray(z, dtype=np.float64)
-    poly = np.concatenate(
-        [[[0.0, z[0]]], np.column_stack([r, z]), [[0.0, z[-1]]]], axis=0
-    )
+    poly = np.concatenate([[[0.0, z[0]]], np.column_stack([r, z]), [[0.0, z[-1]]]], axis=0)
     return revolve_polygon(poly, n_segments=n_segments)
 
 
