@@ -1,0 +1,624 @@
+"""Shape Diameter Function (SDF) per face, and its post-processing.
+
+Follows CGAL's ``Surface_mesh_segmentation`` (Shapira, Shamir, Cohen-Or 2008;
+CGAL 5.5, ``SDF_calculation.h``, ``Disk_samplers.h``, ``Filters.h``):
+
+1. From each face centroid a cone of ``rays`` rays (opening angle
+   ``cone_angle``, default 2/3 pi) is cast around the *inward* normal. Ray
+   directions come from Vogel's golden-angle disk sampling biased towards the
+   centre (radius ``i / N``, all weights 1), laid on the plane basis CGAL's
+   ``Plane_3::base1 / base2`` would give. All rays of all faces are cast in
+   batches with Embree (embreex, the engine of trimesh's ray module, called directly so
+   the batches run on both cores); a ray counts only if
+   its first hit leaves the surface from the inside (acute angle with the hit
+   face's inward normal), otherwise it is dropped, as in CGAL.
+2. Per face, ray lengths further than 1.5 median absolute deviations from the
+   median are rejected and the rest are averaged. A face with no usable ray
+   (degenerate face, every ray escaped through a hole) gets NaN.
+3. :func:`postprocess_sdf`: NaN faces take the mean of their edge neighbours'
+   values (the rest the minimum), a bilateral filter over edge-ring
+   neighbourhoods smooths the values (window ``floor(sqrt(F / 2000)) + 1``
+   rings, spatial sigma half the window, range sigma 1.5 times the local RMS
+   deviation), and values are linearly normalised to [0, 1].
+
+Units: the raw and smoothed SDF are in the mesh's length unit (metres in this
+project); the normalised SDF is unit-free. Face ``i`` is always row ``i`` of
+``faces``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+DEFAULT_RAYS = 25
+DEFAULT_CONE_ANGLE = 2.0 * math.pi / 3.0
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Numeric tolerances of the SDF stage, gathered in one place.
+
+    ``ray_offset``: ray origins start this fraction of the mesh's bounding-box
+    diagonal along the ray, so that Embree's float32 arithmetic cannot report
+    the origin face itself; the offset is added back to the hit distance.
+    ``grazing``: hits with ``|cos|`` between ray and hit face normal below this
+    are treated as misses (the ray runs along the face).
+    ``degenerate_area``: faces whose doubled area is below this fraction of the
+    squared diagonal have no normal and get no SDF value (CGAL skips collinear
+    faces).
+    ``mad_factor``: CGAL_NUMBER_OF_MAD, rays within this many median absolute
+    deviations of the median are kept.
+    ``batch_rays``: rays cast per Embree call (bounds temporary memory and
+    gives the worker threads chunks to share).
+    """
+
+    ray_offset: float = 1e-5
+    grazing: float = 1e-9
+    degenerate_area: float = 1e-14
+    mad_factor: float = 1.5
+    batch_rays: int = 1 << 18
+
+
+TOL = Tolerances()
+
+
+def disk_samples(rays: int) -> np.ndarray:
+    """CGAL's default disk sampling (``Vogel_disk_sampling``, biased to the centre).
+
+    Parameters
+    ----------
+    rays : int
+      Number of samples (rays per face), ``>= 1``.
+
+    Returns
+    -------
+    samples : (rays, 3) float64
+      ``x, y`` on the unit disk (sample ``i`` at radius ``i / rays`` and angle
+      ``i * (3 - sqrt 5) * pi``) and the weight (1 for every sample).
+    """
+    if rays < 1:
+        raise ValueError(f"rays must be >= 1, got {rays}")
+    i = np.arange(rays, dtype=np.float64)
+    q = i * (3.0 - math.sqrt(5.0)) * math.pi
+    r = i / rays
+    return np.column_stack([r * np.cos(q), r * np.sin(q), np.ones(rays)])
+
+
+def plane_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit in-plane basis of planes with the given normals, as CGAL builds it.
+
+    ``base1`` follows ``Construct_base_vector_3``: a coordinate axis when a
+    normal component is exactly zero, otherwise the normal rotated in the
+    plane of its two largest components; ``base2 = normal x base1``.
+
+    Parameters
+    ----------
+    normals : (n, 3) float64
+      Unit plane normals.
+
+    Returns
+    -------
+    base1, base2 : (n, 3) float64
+      Unit vectors orthogonal to the normal and to each other.
+    """
+    n = np.asarray(normals, dtype=np.float64)
+    a, b, c = n[:, 0], n[:, 1], n[:, 2]
+    aa, ab, ac = np.abs(a), np.abs(b), np.abs(c)
+    zero = np.zeros_like(a)
+    one = np.ones_like(a)
+    # generic case: drop the smallest component
+    b1 = np.where(
+        ((aa <= ab) & (aa <= ac))[:, None],
+        np.column_stack([zero, -c, b]),
+        np.where(
+            ((ab <= aa) & (ab <= ac))[:, None],
+            np.column_stack([-c, zero, a]),
+            np.column_stack([-b, a, zero]),
+        ),
+    )
+    b1 = np.where((c == 0)[:, None], np.column_stack([zero, zero, one]), b1)
+    b1 = np.where((b == 0)[:, None], np.column_stack([zero, one, zero]), b1)
+    b1 = np.where((a == 0)[:, None], np.column_stack([one, zero, zero]), b1)
+    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+    b2 = np.cross(n, b1)
+    b2 /= np.linalg.norm(b2, axis=1, keepdims=True)
+    return b1, b2
+
+
+def check_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
+    """Validate and convert a triangle mesh.
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+      Raises ``ValueError`` with a one-line message for empty meshes, wrong
+      shapes, out-of-range indices or non-finite coordinates.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"vertices must have shape (V, 3), got {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise ValueError(f"faces must have shape (F, 3) (triangles), got {f.shape}")
+    if len(f) == 0:
+        raise ValueError("mesh has no faces")
+    if not np.issubdtype(f.dtype, np.integer):
+        raise ValueError(f"faces must be integer vertex indices, got dtype {f.dtype}")
+    f = f.astype(np.int64)
+    if f.min() < 0 or f.max() >= len(v):
+        raise ValueError(f"faces reference vertex indices outside 0..{len(v) - 1}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("vertices contain NaN or infinite coordinates")
+    return v, f
+
+
+def compute_sdf(
+    vertices,
+    faces,
+    *,
+    rays: int = DEFAULT_RAYS,
+    cone_angle: float = DEFAULT_CONE_ANGLE,
+    workers: int | None = None,
+    tol: Tolerances = TOL,
+) -> np.ndarray:
+    """Raw Shape Diameter Function of every face (CGAL's ``sdf_values``, no post-processing).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+      Vertex positions, metres.
+    faces : (F, 3) int
+      Triangles, wound counter-clockwise seen from outside (outward normals).
+    rays : int
+      Rays per face.
+    cone_angle : float
+      Full opening angle of the ray cone, radians, clamped to [0, pi].
+    workers : int, optional
+      Threads casting face chunks in parallel (Embree and numpy release the
+      GIL); default ``min(2, os.cpu_count())``.
+
+    Returns
+    -------
+    sdf_raw : (F,) float64
+      Outlier-filtered mean ray length per face, metres; NaN where no ray gave a
+      value (degenerate face, all rays escaped or hit the surface from outside).
+    """
+    v, f = check_mesh(vertices, faces)
+    cone_angle = float(np.clip(cone_angle, 0.0, math.pi))
+    tri = v[f]  # (F, 3, 3)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    dbl_area = np.linalg.norm(cross, axis=1)
+    used = v[np.unique(f)]
+    lo = used.min(axis=0)
+    diag = float(np.linalg.norm(used.max(axis=0) - lo))
+    ok = dbl_area > tol.degenerate_area * max(diag, 1e-300) ** 2
+    out_normal = np.zeros_like(cross)
+    out_normal[ok] = cross[ok] / dbl_area[ok, None]
+    centroid = tri.mean(axis=1)
+    ok_idx = np.flatnonzero(ok)
+    sdf = np.full(len(f), np.nan)
+    if len(ok_idx) == 0:
+        log.warning("SDF: every face is degenerate")
+        return sdf
+
+    samples = disk_samples(rays)
+    # direction of ray r in the frame (inward normal, base1, base2); its norm
+    # depends on the sample only, so unit directions are one matrix product
+    cn, sn = math.cos(cone_angle / 2.0), math.sin(cone_angle / 2.0)
+    coef = np.column_stack([np.full(rays, cn), sn * samples[:, 0], sn * samples[:, 1]])
+    coef /= np.linalg.norm(coef, axis=1, keepdims=True)  # (R, 3)
+
+    # Embree works in float32: shift and scale the mesh to ~100 units, as trimesh does
+    scale = 100.0 / max(diag, 1e-300)
+    scene = _embree_scene((v - lo) * scale, f)
+    offset = tol.ray_offset * diag
+
+    def run(chunk: np.ndarray) -> np.ndarray:
+        inward = -out_normal[chunk]
+        b1, b2 = plane_basis(inward)
+        basis = np.stack([inward, b1, b2], axis=1)  # (n, 3, 3)
+        d = np.matmul(coef[None], basis)  # (n, R, 3) unit directions
+        c = centroid[chunk]
+        o = ((c - lo) * scale)[:, None, :] + (offset * scale) * d
+        d = d.reshape(-1, 3)
+        hit = np.asarray(
+            scene.run(o.reshape(-1, 3).astype(np.float32), d.astype(np.float32)), dtype=np.int64
+        )
+        src = np.repeat(chunk, rays)
+        gi = np.flatnonzero((hit >= 0) & (hit != src))
+        hf = hit[gi]
+        nh = out_normal[hf]
+        dg = d[gi]
+        cos = np.einsum("ij,ij->i", nh, dg)
+        # exact float64 distance from the true centroid to the hit face's plane
+        t = np.einsum("ij,ij->i", nh, tri[hf, 0] - centroid[src[gi]]) / np.where(cos == 0, 1.0, cos)
+        dist = np.full(len(hit), np.nan)
+        # CGAL keeps a ray only if it leaves through the front of the hit face
+        acc = cos > tol.grazing
+        dist[gi[acc]] = t[acc]
+        return robust_mean(dist.reshape(len(chunk), rays), samples[:, 2], mad_factor=tol.mad_factor)
+
+    per_chunk = max(1, tol.batch_rays // rays)
+    chunks = [ok_idx[i : i + per_chunk] for i in range(0, len(ok_idx), per_chunk)]
+    n_workers = workers if workers is not None else min(2, os.cpu_count() or 1)
+    if n_workers > 1 and len(chunks) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(n_workers) as ex:
+            results = list(ex.map(run, chunks))
+    else:
+        results = [run(c) for c in chunks]
+    for chunk, res in zip(chunks, results, strict=True):
+        sdf[chunk] = res
+    n_missing = int(np.count_nonzero(np.isnan(sdf)))
+    if n_missing:
+        log.info("SDF: %d of %d faces have no ray value", n_missing, len(f))
+    return sdf
+
+
+def _embree_scene(vertices: np.ndarray, faces: np.ndarray):
+    """An embreex scene of the triangles (the backend of trimesh's ray module)."""
+    try:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+    except ImportError as e:  # pragma: no cover - embreex is a pinned dependency
+        raise ImportError("the SDF needs Embree through embreex (pip install embreex)") from e
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(
+        scene=scene,
+        vertices=np.ascontiguousarray(vertices, dtype=np.float32),
+        indices=np.ascontiguousarray(faces, dtype=np.int32),
+    )
+    return scene
+
+
+def _median_sorted(s: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Median of the first ``n[i]`` entries of each sorted row ``s[i]`` (n >= 1)."""
+    rows = np.arange(len(s))
+    h = n // 2
+    upper = s[rows, h]
+    lower = s[rows, np.maximum(h - 1, 0)]
+    return np.where(n % 2 == 1, upper, 0.5 * (upper + lower))
+
+
+def robust_mean(dist: np.ndarray, weights: np.ndarray, *, mad_factor: float = 1.5) -> np.ndarray:
+    """Per-row weighted mean of ray lengths after median-absolute-deviation outlier rejection.
+
+    Mirrors CGAL's ``remove_outliers_and_calculate_sdf_value``: keep lengths
+    with ``|d - median| <= mad_factor * MAD``; if nothing positive remains, the
+    median; a single length is returned as is.
+
+    Parameters
+    ----------
+    dist : (F, R) float64
+      Ray lengths, NaN for rays without a value.
+    weights : (R,) float64
+      Weight of each ray (column).
+
+    Returns
+    -------
+    value : (F,) float64
+      NaN for rows without any length.
+    """
+    dist = np.asarray(dist, dtype=np.float64)
+    n = np.count_nonzero(~np.isnan(dist), axis=1)
+    out = np.full(len(dist), np.nan)
+    has = n > 0
+    if not np.any(has):
+        return out
+    d = dist[has]
+    nh = n[has]
+    med = _median_sorted(np.sort(d, axis=1), nh)
+    dev = np.abs(d - med[:, None])
+    mad = _median_sorted(np.sort(dev, axis=1), nh)
+    keep = dev <= mad_factor * mad[:, None]  # NaN compares False
+    w = np.where(keep, weights[None, :], 0.0)
+    total = np.sum(np.where(keep, d * weights[None, :], 0.0), axis=1)
+    wsum = w.sum(axis=1)
+    val = np.where(total == 0.0, med, total / np.where(wsum == 0.0, 1.0, wsum))
+    out[has] = val
+    return out
+
+
+# ----------------------------------------------------------------------------
+# post-processing
+# ----------------------------------------------------------------------------
+
+
+def face_adjacency(faces: np.ndarray, *, return_edges: bool = False):
+    """Pairs of faces sharing an edge used by exactly two faces.
+
+    Parameters
+    ----------
+    faces : (F, 3) int
+      Triangles over merged vertices (faces touch only through shared indices).
+    return_edges : bool
+      Also return the shared edge of each pair.
+
+    Returns
+    -------
+    adjacency : (E, 2) int64
+      Face index pairs, ``adjacency[:, 0] < adjacency[:, 1]``, sorted by edge;
+      non-manifold edges (three or more faces) and boundary edges are left out.
+    edges : (E, 2) int64
+      Only with ``return_edges``: the shared edge's vertex indices (sorted).
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    edges = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    face_of = np.repeat(np.arange(len(f)), 3)
+    key = edges[:, 0] * (int(f.max()) + 1 if len(f) else 1) + edges[:, 1]
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    count = np.diff(np.r_[start, len(ks)])
+    two = start[count == 2]
+    a = face_of[order[two]]
+    b = face_of[order[two + 1]]
+    keep = a != b
+    pairs = np.column_stack([np.minimum(a, b), np.maximum(a, b)])[keep]
+    if return_edges:
+        return pairs, edges[order[two]][keep]
+    return pairs
+
+
+def window_size(n_faces: int) -> int:
+    """CGAL's bilateral window in edge rings: ``floor(sqrt(F / 2000)) + 1``."""
+    return int(math.sqrt(n_faces / 2000.0)) + 1
+
+
+def fill_missing(values: np.ndarray, adjacency: np.ndarray) -> np.ndarray:
+    """Fill NaN values from edge neighbours, as CGAL's ``check_missing_sdf_values``.
+
+    Faces are visited in index order; a NaN face takes the mean of its
+    neighbours that have a value at that moment (earlier filled faces count,
+    as in CGAL's in-place loop). Faces still without a value get the minimum
+    of the original values. The loop runs over NaN faces only.
+
+    Parameters
+    ----------
+    values : (F,) float64
+      NaN marks a missing value.
+    adjacency : (E, 2) int
+      Face pairs from :func:`face_adjacency`.
+
+    Returns
+    -------
+    filled : (F,) float64
+      Raises ``ValueError`` if no face has a value.
+    """
+    out = np.array(values, dtype=np.float64)
+    missing = np.flatnonzero(np.isnan(out))
+    if len(missing) == 0:
+        return out
+    if len(missing) == len(out):
+        raise ValueError("no face has an SDF value (no ray hit the inside of the surface)")
+    min_val = float(np.nanmin(out))
+    nb = _neighbour_lists(len(out), adjacency)
+    indptr, idx = nb
+    still = []
+    for i in missing:
+        vals = out[idx[indptr[i] : indptr[i + 1]]]
+        vals = vals[~np.isnan(vals)]
+        if len(vals):
+            out[i] = vals.mean()
+        else:
+            still.append(i)
+    out[still] = min_val
+    return out
+
+
+def _neighbour_lists(n: int, adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CSR (indptr, indices) of the symmetric face graph."""
+    import scipy.sparse as sp
+
+    a = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
+    m = sp.coo_matrix(
+        (np.ones(2 * len(a), dtype=np.int8), (np.r_[a[:, 0], a[:, 1]], np.r_[a[:, 1], a[:, 0]])),
+        shape=(n, n),
+    ).tocsr()
+    m.sum_duplicates()
+    return m.indptr, m.indices
+
+
+def ring_neighbourhoods(n: int, adjacency: np.ndarray, window: int):
+    """All face pairs within ``window`` edge rings, with their ring distance.
+
+    Breadth-first over edge neighbours, as CGAL's ``Neighbor_selector_by_edge``,
+    done for all faces at once with sparse boolean matrix products.
+
+    Returns
+    -------
+    rows, cols : (P,) int64
+      Pair ``(i, j)``: face ``j`` lies within ``window`` rings of face ``i``
+      (each face is its own neighbour at distance 0).
+    ring : (P,) int64
+      Edge-ring distance of the pair.
+    """
+    import scipy.sparse as sp
+
+    a = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
+    step = sp.csr_matrix(
+        (
+            np.ones(2 * len(a) + n, dtype=np.float32),
+            (np.r_[a[:, 0], a[:, 1], np.arange(n)], np.r_[a[:, 1], a[:, 0], np.arange(n)]),
+        ),
+        shape=(n, n),
+    )
+    step.data[:] = 1.0
+    reach = sp.identity(n, dtype=np.float32, format="csr")
+    # count[i, j] = number of levels k in 0..window with j within k rings of i
+    count = reach.copy()
+    for _ in range(window):
+        reach = reach @ step
+        reach.data[:] = 1.0
+        count = count + reach
+    count = count.tocoo()
+    ring = (window + 1 - np.rint(count.data)).astype(np.int64)
+    return count.row.astype(np.int64), count.col.astype(np.int64), ring
+
+
+def bilateral_smooth(
+    values: np.ndarray,
+    adjacency: np.ndarray,
+    *,
+    window: int | None = None,
+    weights: np.ndarray | None = None,
+) -> np.ndarray:
+    """CGAL's ``Bilateral_filtering`` of per-face values over edge-ring windows.
+
+    Each face becomes the weighted mean of the faces within ``window`` rings,
+    weight ``exp(-r^2 / (2 s^2)) * exp(-(v_j - v_i)^2 / (2 t_i^2))`` with ring
+    distance ``r``, ``s = window / 2`` and ``t_i = 1.5 *`` the RMS difference
+    between face ``i`` and its window (faces whose window is uniform keep their
+    value).
+
+    Parameters
+    ----------
+    values : (F,) float64
+      Values without NaN.
+    adjacency : (E, 2) int
+      Face pairs from :func:`face_adjacency`.
+    window : int, optional
+      Rings; default :func:`window_size` of ``F``.
+    weights : (F,) float64, optional
+      Extra per-face weight of each neighbour (e.g. face area); CGAL uses none.
+
+    Returns
+    -------
+    smoothed : (F,) float64
+    """
+    v = np.asarray(values, dtype=np.float64)
+    n = len(v)
+    if window is None:
+        window = window_size(n)
+    rows, cols, ring = ring_neighbourhoods(n, adjacency, window)
+    diff = v[cols] - v[rows]
+    cnt = np.bincount(rows, minlength=n)
+    dev = np.sqrt(np.bincount(rows, diff * diff, minlength=n) / cnt)
+    sigma_r = 1.5 * dev
+    safe = np.where(dev > 0, sigma_r, 1.0)
+    sigma_s = window / 2.0
+    w = np.exp(-0.5 * (ring / sigma_s) ** 2 - 0.5 * (diff / safe[rows]) ** 2)
+    if weights is not None:
+        w = w * np.asarray(weights, dtype=np.float64)[cols]
+    num = np.bincount(rows, w * v[cols], minlength=n)
+    den = np.bincount(rows, w, minlength=n)
+    return np.where(dev > 0, num / np.where(den > 0, den, 1.0), v)
+
+
+def linear_normalize(values: np.ndarray) -> np.ndarray:
+    """Map values linearly to [0, 1] (all zeros if they are all equal)."""
+    v = np.asarray(values, dtype=np.float64)
+    lo, hi = float(v.min()), float(v.max())
+    if hi == lo:
+        log.warning("SDF is constant (%g); normalised SDF set to 0", lo)
+        return np.zeros_like(v)
+    return (v - lo) / (hi - lo)
+
+
+def postprocess_sdf(
+    sdf_raw: np.ndarray,
+    adjacency: np.ndarray,
+    *,
+    weights: np.ndarray | None = None,
+    window: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """CGAL's ``sdf_values_postprocessing``: fill, bilateral smoothing, normalisation.
+
+    Parameters
+    ----------
+    sdf_raw : (F,) float64
+      Raw SDF in metres, NaN where missing.
+    adjacency : (E, 2) int
+      Face pairs from :func:`face_adjacency`.
+    weights : (F,) float64, optional
+      Per-face weights for the smoothing (face areas in the area-weighted mode).
+    window : int, optional
+      Smoothing window in rings (default from the face count, as CGAL).
+
+    Returns
+    -------
+    sdf : (F,) float64
+      Filled and smoothed SDF, metres (not normalised).
+    sdf_normalized : (F,) float64
+      ``sdf`` linearly mapped to [0, 1].
+    """
+    filled = fill_missing(sdf_raw, adjacency)
+    smoothed = bilateral_smooth(filled, adjacency, window=window, weights=weights)
+    return smoothed, linear_normalize(smoothed)
+
+
+def diffuse(
+    values: np.ndarray,
+    adjacency: np.ndarray,
+    *,
+    area: np.ndarray,
+    edge_length: np.ndarray,
+    centroid_distance: np.ndarray,
+    sigma: float,
+    range_factor: float = 1.5,
+) -> np.ndarray:
+    """Edge-aware smoothing at a metric scale, independent of the triangulation.
+
+    One implicit (backward Euler) heat-diffusion step of duration
+    ``sigma**2 / 2`` with a finite-volume Laplacian on the faces: the flux
+    across a shared edge is ``length / centroid distance`` times a range weight
+    ``exp(-(v_j - v_i)^2 / (2 t^2))``, ``t = range_factor *`` the
+    length-weighted RMS difference over all edges, so steps in the SDF (part
+    boundaries) diffuse less than ray noise. The kernel's spread is ``sigma``
+    metres whatever the face sizes, unlike CGAL's ring windows.
+
+    Parameters
+    ----------
+    values : (F,) float64
+      Values without NaN.
+    adjacency : (E, 2) int
+      Face pairs.
+    area : (F,) float64
+      Face areas, m^2.
+    edge_length, centroid_distance : (E,) float64
+      Shared edge length and distance between the two face centroids, metres.
+    sigma : float
+      Smoothing scale, metres.
+
+    Returns
+    -------
+    smoothed : (F,) float64
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    v = np.asarray(values, dtype=np.float64)
+    n = len(v)
+    a = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
+    if len(a) == 0 or sigma <= 0:
+        return v.copy()
+    diff = v[a[:, 1]] - v[a[:, 0]]
+    lw = np.asarray(edge_length, dtype=np.float64)
+    rms = math.sqrt(float(np.sum(lw * diff * diff) / max(float(lw.sum()), 1e-300)))
+    t = range_factor * rms
+    g = np.exp(-0.5 * (diff / t) ** 2) if t > 0 else np.ones(len(a))
+    k = lw / np.maximum(np.asarray(centroid_distance, dtype=np.float64), 1e-12) * g
+    tau = 0.5 * sigma * sigma
+    lap = sp.coo_matrix(
+        (np.r_[-k, -k], (np.r_[a[:, 0], a[:, 1]], np.r_[a[:, 1], a[:, 0]])), shape=(n, n)
+    ).tocsr()
+    deg = np.bincount(a[:, 0], k, minlength=n) + np.bincount(a[:, 1], k, minlength=n)
+    m = np.maximum(np.asarray(area, dtype=np.float64), 1e-300)
+    system = sp.diags(m + tau * deg) + tau * lap
+    rhs = m * v
+    # SPD and diagonally dominant: Jacobi-preconditioned CG converges in tens of steps
+    precond = sp.diags(1.0 / (m + tau * deg))
+    sol, info = spla.cg(system, rhs, x0=v, rtol=1e-8, maxiter=500, M=precond)
+    if info != 0:
+        log.warning("SDF diffusion: CG did not converge (info=%d); using a direct solve", info)
+        sol = spla.spsolve(system.tocsc(), rhs)
+    return sol

@@ -1,0 +1,628 @@
+"""Mesh segmentation from the Shape Diameter Function, after CGAL.
+
+The pipeline of CGAL's ``Surface_mesh_segmentation`` (``Surface_mesh_
+segmentation.h``, ``Expectation_maximization.h``, ``alpha_expansion_
+graphcut.h``), step by step:
+
+1. raw SDF per face and its post-processing (:mod:`planner.sdf`),
+2. soft clustering: ``log(5 s + 1) / log 6`` of the normalised SDF ``s``,
+   a Gaussian mixture of ``k`` components (scikit-learn, k-means++ start),
+   data cost ``-log(max(p, 5e-6))`` of each face's posterior,
+3. hard clustering: alpha-expansion graph cut (``gco``) with a Potts cost per
+   shared edge of ``100 * lambda * -log(max(c, 5e-6))``, ``c = theta / pi``
+   for a concave and ``0.08 theta / pi`` for a convex edge of dihedral
+   deviation ``theta`` (concave creases are cheap to cut, flat ones dear),
+4. segments: connected components of equal cluster, numbered by increasing
+   mean SDF.
+
+Two modes (:class:`SegmentationParams`):
+
+- ``cgal_compatible=True`` follows CGAL as above, with its triangulation-
+  dependent weights: per-face data terms and per-edge smoothness terms, a
+  smoothing window in edge rings, a mixture fitted to all faces alike.
+- the default, area- and length-weighted mode gives the same energy whatever
+  the triangulation: coarse meshes are first subdivided for the SDF (results
+  go back to the input faces), the SDF is smoothed by a metric diffusion, the
+  mixture is fitted to an area-proportional sample of faces, a face's data
+  term is multiplied by its area and an edge's smoothness term by its length,
+  both relative to a reference mesh of ``reference_faces`` equal triangles of
+  the same surface area (where CGAL's ``lambda`` was tuned).
+
+Face ``i`` is row ``i`` of the input ``faces`` in every output array.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from planner import sdf as sdf_mod
+
+log = logging.getLogger(__name__)
+
+LOG_NORMALIZATION_ALPHA = 5.0
+"""CGAL_NORMALIZATION_ALPHA: ``log(alpha s + 1) / log(alpha + 1)``."""
+CONVEX_FACTOR = 0.08
+"""CGAL_CONVEX_FACTOR: convex edges' dihedral term is scaled by this."""
+LAMBDA_MULTIPLIER = 100.0
+"""CGAL_SMOOTHING_LAMBDA_MULTIPLIER: the user's lambda is scaled by this."""
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Numeric constants of the clustering stages, in one place.
+
+    ``probability`` and ``angle`` floor the values whose ``-log`` is taken (CGAL's
+    5e-6). ``gco_max_term`` is the integer the largest energy term is scaled
+    to for gco, which works on int32 terms. ``em_threshold`` and
+    ``em_iterations`` are CGAL's EM stopping rule (relative log-likelihood
+    gain, at most 10 iterations), ``kmeans_iterations`` its k-means limit.
+    """
+
+    probability: float = 5e-6
+    angle: float = 5e-6
+    gco_max_term: int = 1 << 18
+    em_threshold: float = 1e-3
+    em_iterations: int = 10
+    kmeans_iterations: int = 10
+    fit_samples: int = 5000
+
+
+TOL = Tolerances()
+
+
+@dataclass(frozen=True)
+class SegmentationParams:
+    """Parameters of :func:`segment_mesh` (CGAL's defaults).
+
+    ``clusters``: Gaussian components ``k``; ``smoothing``: CGAL's lambda
+    (>= 0); ``rays`` and ``cone_angle`` (radians): the SDF ray cone;
+    ``cgal_compatible``: follow CGAL step by step instead of the area- and
+    length-weighted default; ``seed``: k-means / sampling seed.
+    ``min_faces``: in the default mode, meshes with fewer faces are subdivided
+    (each triangle into 4, repeatedly) before the SDF; ``reference_faces``:
+    face count of the reference triangulation the default mode's weights are
+    relative to; ``smoothing_scale``: the default mode's SDF smoothing scale as
+    a fraction of ``sqrt(surface area)``; ``workers``: ray-casting threads.
+    """
+
+    clusters: int = 5
+    smoothing: float = 0.26
+    rays: int = 25
+    cone_angle: float = 2.0 * math.pi / 3.0
+    cgal_compatible: bool = False
+    seed: int = 0
+    min_faces: int = 6000
+    reference_faces: int = 5000
+    smoothing_scale: float = 0.01
+    workers: int | None = None
+
+    def __post_init__(self):
+        if self.clusters < 1:
+            raise ValueError(f"clusters must be >= 1, got {self.clusters}")
+        if self.rays < 1:
+            raise ValueError(f"rays must be >= 1, got {self.rays}")
+        if not 0.0 < self.cone_angle <= math.pi:
+            raise ValueError(f"cone_angle must be in (0, pi] radians, got {self.cone_angle}")
+        if self.smoothing < 0:
+            raise ValueError(f"smoothing must be >= 0, got {self.smoothing}")
+        if self.reference_faces < 1 or self.min_faces < 0:
+            raise ValueError("reference_faces must be >= 1 and min_faces >= 0")
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """Result of :func:`segment_mesh`; row ``i`` of every array is input face ``i``.
+
+    ``sdf``: (F,) float64 metric SDF in metres after post-processing (missing
+    values filled, smoothed), **not** normalised; the value the grasp planner
+    uses for ``x - sdf/2 n``. ``sdf_raw``: (F,) float64 raw SDF in metres, NaN
+    where no ray gave a value. ``sdf_normalized``: (F,) float64 ``sdf``
+    linearly mapped to [0, 1]. ``segment``: (F,) int64 connected segment id,
+    ``0..n_segments-1`` by increasing mean SDF. ``cluster``: (F,) int64 SDF
+    cluster (Gaussian component, by increasing mean) after the graph cut.
+    ``time_s``: seconds per stage.
+    """
+
+    sdf: np.ndarray
+    sdf_raw: np.ndarray
+    sdf_normalized: np.ndarray
+    segment: np.ndarray
+    n_segments: int
+    params: SegmentationParams
+    time_s: dict[str, float] = field(default_factory=dict)
+    cluster: np.ndarray | None = None
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.segment)
+
+    def to_json_dict(self) -> dict:
+        """JSON-ready dict: ``faces, sdf, sdf_raw, sdf_normalized, segment, n_segments,
+        time_s, params``; missing raw values are ``None``."""
+        raw = [None if not np.isfinite(x) else float(x) for x in self.sdf_raw]
+        return {
+            "faces": int(self.n_faces),
+            "sdf": self.sdf.astype(float).tolist(),
+            "sdf_raw": raw,
+            "sdf_normalized": self.sdf_normalized.astype(float).tolist(),
+            "segment": self.segment.astype(int).tolist(),
+            "n_segments": int(self.n_segments),
+            "time_s": {k: float(v) for k, v in self.time_s.items()},
+            "params": asdict(self.params),
+        }
+
+
+# ----------------------------------------------------------------------------
+# steps
+# ----------------------------------------------------------------------------
+
+
+def log_normalize(values: np.ndarray, alpha: float = LOG_NORMALIZATION_ALPHA) -> np.ndarray:
+    """``log(alpha v + 1) / log(alpha + 1)`` of values in [0, 1] (CGAL's log normalisation)."""
+    return np.log(np.asarray(values, dtype=np.float64) * alpha + 1.0) / math.log(alpha + 1.0)
+
+
+def _kmeans_centres(x: np.ndarray, k: int, *, seed: int, n_init: int, tol: Tolerances):
+    """1-D k-means: scikit-learn's k-means++ seeding, then Lloyd steps as CGAL runs them.
+
+    Lloyd iterations stop when no value changes its nearest centre, at most
+    ``kmeans_iterations``; with ``n_init > 1`` the start with the lowest
+    within-cluster sum of squares wins. Returns sorted centres, (k,) float64.
+    """
+    from sklearn.cluster import kmeans_plusplus
+
+    rng = np.random.default_rng(seed)
+    best, best_err = None, np.inf
+    for _ in range(n_init):
+        c, _ = kmeans_plusplus(x[:, None], k, random_state=int(rng.integers(2**31 - 1)))
+        c = np.sort(c.ravel())
+        assign = None
+        for _ in range(tol.kmeans_iterations):
+            new = np.argmin(np.abs(x[:, None] - c[None, :]), axis=1)
+            if assign is not None and np.array_equal(new, assign):
+                break
+            assign = new
+            cnt = np.bincount(assign, minlength=k)
+            sums = np.bincount(assign, x, minlength=k)
+            c = np.where(cnt > 0, sums / np.maximum(cnt, 1), c)
+        err = float(np.sum((x - c[np.argmin(np.abs(x[:, None] - c[None, :]), axis=1)]) ** 2))
+        if err < best_err:
+            best, best_err = np.sort(c), err
+    return best
+
+
+def fit_mixture(
+    values: np.ndarray,
+    k: int,
+    *,
+    seed: int = 0,
+    cgal_compatible: bool = False,
+    sample_weights: np.ndarray | None = None,
+    tol: Tolerances = TOL,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Soft clustering of 1-D values with a Gaussian mixture (scikit-learn).
+
+    Initialised as CGAL does: k-means++ centres, each component's deviation
+    the RMS distance of the values nearest to it, equal mixing weights. In the
+    CGAL-compatible mode k-means runs once (10 iterations at most) and EM stops
+    by CGAL's rule (relative log-likelihood gain below 1e-3, at most 10
+    iterations). Otherwise k-means keeps the best of 4 starts and EM runs to
+    convergence on an area-proportional sample of the faces drawn with
+    ``seed`` (``sample_weights``).
+
+    Parameters
+    ----------
+    values : (F,) float64
+      Log-normalised SDF.
+    k : int
+      Components (reduced to the number of distinct values if larger).
+    sample_weights : (F,) float64, optional
+      Face areas; the mixture is fitted to faces drawn with these weights.
+
+    Returns
+    -------
+    probability : (F, k') float64
+      Posterior of each component per face, components by increasing mean.
+    means : (k',) float64
+    """
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.mixture import GaussianMixture
+
+    x = np.asarray(values, dtype=np.float64)
+    k = int(min(k, len(np.unique(x))))
+    if k <= 1:
+        return np.ones((len(x), 1)), np.array([float(x.mean())])
+    fit_x = x
+    if sample_weights is not None:
+        rng = np.random.default_rng(seed)
+        p = np.asarray(sample_weights, dtype=np.float64)
+        p = p / p.sum()
+        fit_x = x[rng.choice(len(x), size=tol.fit_samples, replace=True, p=p)]
+        k = int(min(k, len(np.unique(fit_x))))
+        if k <= 1:
+            return np.ones((len(x), 1)), np.array([float(x.mean())])
+    centres = _kmeans_centres(fit_x, k, seed=seed, n_init=1 if cgal_compatible else 4, tol=tol)
+    nearest = np.argmin(np.abs(fit_x[:, None] - centres[None, :]), axis=1)
+    d2 = (fit_x - centres[nearest]) ** 2
+    cnt = np.bincount(nearest, minlength=k)
+    var = np.bincount(nearest, d2, minlength=k) / np.maximum(cnt, 1)
+    var = np.maximum(var, 1e-10)
+    gm = GaussianMixture(
+        n_components=k,
+        covariance_type="spherical",
+        weights_init=np.full(k, 1.0 / k),
+        means_init=centres[:, None],
+        precisions_init=1.0 / var,
+        reg_covar=1e-10,
+        random_state=seed,
+    )
+    X = fit_x[:, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        if cgal_compatible:
+            _em_cgal_rule(gm, X, tol)
+        else:
+            gm.set_params(max_iter=100, tol=1e-5)
+            gm.fit(X)
+    order = np.argsort(gm.means_.ravel())
+    proba = gm.predict_proba(x[:, None])[:, order]
+    return proba, gm.means_.ravel()[order]
+
+
+def _em_cgal_rule(gm, X: np.ndarray, tol: Tolerances) -> None:
+    """Run EM one step at a time and stop where CGAL's ``calculate_clustering`` stops.
+
+    CGAL stops after the M-step ``t`` when ``L_t - L_{t-1} < 1e-3 |L_t|`` (``L``
+    the total log-likelihood without the ``sqrt(2 pi)`` factor). scikit-learn's
+    warm-started single iterations report ``L`` one step late, so the
+    parameters before each step are kept and restored when CGAL would have
+    stopped.
+    """
+    n = len(X)
+    const = 0.5 * math.log(2.0 * math.pi)
+    gm.set_params(max_iter=1, tol=0.0, warm_start=True)
+    history = []  # likelihood L_j of the parameters after j M-steps
+    snapshots = []
+    for _ in range(tol.em_iterations + 1):
+        gm.fit(X)
+        snapshots.append(
+            (
+                gm.weights_.copy(),
+                gm.means_.copy(),
+                gm.covariances_.copy(),
+                gm.precisions_cholesky_.copy(),
+                gm.precisions_.copy(),
+            )
+        )
+        history.append(n * (gm.lower_bound_ + const))  # L of params before this step
+        j = len(history) - 1  # params after j M-steps have likelihood history[j]
+        if j >= 2 and history[j] - history[j - 1] < tol.em_threshold * abs(history[j]):
+            w, m, c, pc, p = snapshots[j - 1]  # parameters after j M-steps
+            gm.weights_, gm.means_, gm.covariances_ = w, m, c
+            gm.precisions_cholesky_, gm.precisions_ = pc, p
+            return
+        if j >= tol.em_iterations:
+            w, m, c, pc, p = snapshots[j - 1]
+            gm.weights_, gm.means_, gm.covariances_ = w, m, c
+            gm.precisions_cholesky_, gm.precisions_ = pc, p
+            return
+
+
+def data_cost(probability: np.ndarray, tol: Tolerances = TOL) -> np.ndarray:
+    """``max(-log(max(p, 5e-6)), DBL_EPSILON)`` per face and cluster, (F, k) float64."""
+    p = np.maximum(np.asarray(probability, dtype=np.float64), tol.probability)
+    return np.maximum(-np.log(p), np.finfo(np.float64).eps)
+
+
+def dihedral_cost(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    adjacency: np.ndarray,
+    shared_edges: np.ndarray,
+    tol: Tolerances = TOL,
+) -> np.ndarray:
+    """CGAL's per-edge smoothness term before lambda: ``-log(max(c, 5e-6))``.
+
+    ``c = theta / pi`` for a concave edge and ``0.08 theta / pi`` for a convex
+    one, ``theta`` the angle between the two face normals (0 for a flat edge,
+    where cutting is dearest).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    adjacency : (E, 2) int64
+      Face pairs; ``shared_edges`` (E, 2) their shared vertex pair.
+
+    Returns
+    -------
+    cost : (E,) float64, >= 0
+    """
+    f0, f1 = adjacency[:, 0], adjacency[:, 1]
+    tri = vertices[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    cos = np.clip(np.einsum("ij,ij->i", n[f0], n[f1]), -1.0, 1.0)
+    theta = np.arccos(cos)
+    # the vertex of f1 off the shared edge lies in front of f0: a valley (concave)
+    other = faces[f1].sum(axis=1) - shared_edges.sum(axis=1)
+    concave = np.einsum("ij,ij->i", n[f0], vertices[other] - vertices[shared_edges[:, 0]]) > 0
+    c = theta / math.pi * np.where(concave, 1.0, CONVEX_FACTOR)
+    return -np.log(np.maximum(c, tol.angle))
+
+
+def alpha_expansion(
+    unary: np.ndarray,
+    edges: np.ndarray,
+    edge_weights: np.ndarray,
+    init_labels: np.ndarray,
+    tol: Tolerances = TOL,
+) -> np.ndarray:
+    """Potts-model alpha-expansion graph cut with gco (Boykov-Kolmogorov max-flow).
+
+    Minimises ``sum_i unary[i, l_i] + sum_(i,j) w_ij [l_i != l_j]``. Terms are
+    scaled to int32 (largest term ``gco_max_term``) because gco optimises
+    integer energies.
+
+    Parameters
+    ----------
+    unary : (F, k) float64
+    edges : (E, 2) int64, ``edges[:, 0] < edges[:, 1]``
+    edge_weights : (E,) float64, >= 0
+    init_labels : (F,) int
+
+    Returns
+    -------
+    labels : (F,) int64
+    """
+    import gco
+
+    f, k = unary.shape
+    if k == 1:
+        return np.zeros(f, dtype=np.int64)
+    top = max(float(unary.max()), float(edge_weights.max()) if len(edge_weights) else 0.0)
+    scale = tol.gco_max_term / max(top, 1e-300)
+    # gco reads the raw buffer row by row: the arrays must be C-contiguous
+    u = np.ascontiguousarray(np.rint(unary * scale), dtype=np.intc)
+    w = np.ascontiguousarray(np.rint(np.asarray(edge_weights) * scale), dtype=np.intc)
+    gc = gco.GCO()
+    gc.create_general_graph(f, k, False)
+    try:
+        gc.set_data_cost(u)
+        if len(edges):
+            gc.set_all_neighbors(edges[:, 0].astype(np.intc), edges[:, 1].astype(np.intc), w)
+        gc.set_smooth_cost((1 - np.eye(k)).astype(np.intc))
+        init = np.asarray(init_labels, dtype=np.int64)
+        for i in np.flatnonzero(init != 0):  # gco starts every site at label 0
+            gc.init_label_at_site(int(i), int(init[i]))
+        gc.expansion(-1)
+        labels = np.asarray(gc.get_labels(), dtype=np.int64)
+    finally:
+        gc.destroy_graph()
+    return labels
+
+
+def connected_segments(
+    labels: np.ndarray,
+    adjacency: np.ndarray,
+    order_values: np.ndarray,
+    weights: np.ndarray | None = None,
+) -> tuple[np.ndarray, int]:
+    """Connected components of equal label, numbered by increasing mean of ``order_values``.
+
+    Parameters
+    ----------
+    labels : (F,) int
+    adjacency : (E, 2) int
+      Face pairs sharing an edge.
+    order_values : (F,) float64
+      Segments are sorted by their (``weights``-weighted) mean of these.
+
+    Returns
+    -------
+    segment : (F,) int64
+    n_segments : int
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(labels)
+    a = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
+    same = a[labels[a[:, 0]] == labels[a[:, 1]]]
+    g = sp.coo_matrix((np.ones(len(same)), (same[:, 0], same[:, 1])), shape=(n, n))
+    n_comp, comp = connected_components(g, directed=False)
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
+    mean = np.bincount(comp, w * order_values, n_comp) / np.bincount(comp, w, n_comp)
+    # ties broken by the first face of the component, like CGAL's traversal order
+    first = np.full(n_comp, n)
+    np.minimum.at(first, comp, np.arange(n))
+    order = np.lexsort((first, mean))
+    rank = np.empty(n_comp, dtype=np.int64)
+    rank[order] = np.arange(n_comp)
+    return rank[comp], int(n_comp)
+
+
+def merged_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Faces re-indexed so that vertices with identical coordinates are one vertex.
+
+    Keeps face order and count and indexes into the same ``vertices`` (the
+    first of each group of equal vertices), so that STL-like vertex soups get
+    their face adjacency.
+    """
+    _, first, inv = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    return first[inv.reshape(-1)][faces]
+
+
+def refine(vertices: np.ndarray, faces: np.ndarray, min_faces: int, max_levels: int = 3):
+    """Subdivide every triangle into 4 (shared edge midpoints) until ``F >= min_faces``.
+
+    Returns
+    -------
+    vertices : (V', 3) float64
+    faces : (F', 3) int64
+      Refined mesh; the geometry is unchanged and stays watertight if it was.
+    parent : (F',) int64
+      Input face of each refined face.
+    """
+    import trimesh.remesh
+
+    v, f = vertices, faces
+    parent = np.arange(len(f))
+    for _ in range(max_levels):
+        if len(f) >= min_faces:
+            break
+        v, f, index = trimesh.remesh.subdivide(v, f, return_index=True)
+        child_parent = np.empty(len(f), dtype=np.int64)
+        for src, new in index.items():
+            child_parent[np.asarray(new)] = src
+        parent = parent[child_parent]
+    return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64), parent
+
+
+def _edge_geometry(vertices, faces, adjacency, shared_edges):
+    tri = vertices[faces]
+    centroid = tri.mean(axis=1)
+    length = np.linalg.norm(vertices[shared_edges[:, 0]] - vertices[shared_edges[:, 1]], axis=1)
+    dist = np.linalg.norm(centroid[adjacency[:, 0]] - centroid[adjacency[:, 1]], axis=1)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return area, length, dist
+
+
+# ----------------------------------------------------------------------------
+# pipeline
+# ----------------------------------------------------------------------------
+
+
+def segment_mesh(
+    vertices, faces, params: SegmentationParams = SegmentationParams()
+) -> Segmentation:
+    """Segment a triangle mesh into parts from its SDF (see the module docstring).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+      Metres.
+    faces : (F, 3) int
+      Triangles with outward winding. Open meshes, holes, non-manifold edges
+      and degenerate faces are accepted: rays that escape count as missing and
+      are filled from neighbours; non-manifold edges do not join segments.
+    params : SegmentationParams
+
+    Returns
+    -------
+    Segmentation
+      Per input face. Raises ``ValueError`` for empty or malformed arrays and
+      when no ray hits the inside of the surface anywhere.
+    """
+    t_start = time.perf_counter()
+    times: dict[str, float] = {}
+    v_in, f_in = sdf_mod.check_mesh(vertices, faces)
+    fm_in = merged_faces(v_in, f_in)
+    cgal = params.cgal_compatible
+
+    t = time.perf_counter()
+    if cgal:
+        v, f, parent = v_in, fm_in, None
+    else:
+        v, f, parent = refine(v_in, fm_in, params.min_faces)
+        if len(f) == len(f_in):
+            parent = None
+    times["refine"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    raw = sdf_mod.compute_sdf(
+        v, f, rays=params.rays, cone_angle=params.cone_angle, workers=params.workers
+    )
+    times["sdf"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    adjacency, shared = sdf_mod.face_adjacency(f, return_edges=True)
+    area, edge_len, cdist = _edge_geometry(v, f, adjacency, shared)
+    total_area = float(area.sum())
+    if cgal:
+        smoothed, normalized = sdf_mod.postprocess_sdf(raw, adjacency)
+    else:
+        filled = sdf_mod.fill_missing(raw, adjacency)
+        sigma = params.smoothing_scale * math.sqrt(total_area)
+        smoothed = sdf_mod.diffuse(
+            filled,
+            adjacency,
+            area=area,
+            edge_length=edge_len,
+            centroid_distance=cdist,
+            sigma=sigma,
+        )
+        normalized = sdf_mod.linear_normalize(smoothed)
+    times["postprocess"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    logn = log_normalize(normalized)
+    proba, _ = fit_mixture(
+        logn,
+        params.clusters,
+        seed=params.seed,
+        cgal_compatible=cgal,
+        sample_weights=None if cgal else area,
+    )
+    unary = data_cost(proba)
+    init = np.argmax(proba, axis=1)
+    times["soft_clustering"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    lam = max(0.0, params.smoothing) * LAMBDA_MULTIPLIER
+    pair_w = lam * dihedral_cost(v, f, adjacency, shared)
+    if not cgal:
+        ref_area = total_area / params.reference_faces
+        # mean edge length of a mesh of reference_faces equilateral triangles
+        ref_len = math.sqrt(4.0 * ref_area / math.sqrt(3.0))
+        unary = unary * (area / ref_area)[:, None]
+        pair_w = pair_w * (edge_len / ref_len)
+    labels = alpha_expansion(unary, adjacency, pair_w, init)
+    times["graph_cut"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    if parent is not None:
+        # back to the input faces: midpoint subdivision makes a face's children
+        # equal in area, so a plain majority vote and plain means are area-weighted
+        n_in = len(f_in)
+        k = proba.shape[1]
+        votes = np.bincount(parent * k + labels, minlength=n_in * k).reshape(n_in, k)
+        labels = np.argmax(votes, axis=1)
+        cnt = np.bincount(parent, minlength=n_in)
+        smoothed = np.bincount(parent, smoothed, n_in) / cnt
+        normalized = np.bincount(parent, normalized, n_in) / cnt
+        has = ~np.isnan(raw)
+        raw_cnt = np.bincount(parent[has], minlength=n_in)
+        raw_sum = np.bincount(parent[has], raw[has], n_in)
+        raw = np.where(raw_cnt > 0, raw_sum / np.maximum(raw_cnt, 1), np.nan)
+        adjacency = sdf_mod.face_adjacency(fm_in)
+        tri = v_in[fm_in]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    segment, n_segments = connected_segments(
+        labels, adjacency, normalized, weights=None if cgal else area
+    )
+    times["segments"] = time.perf_counter() - t
+    times["total"] = time.perf_counter() - t_start
+    log.info(
+        "segmented %d faces into %d segments in %.3f s (%s mode)",
+        len(f_in),
+        n_segments,
+        times["total"],
+        "CGAL-compatible" if cgal else "weighted",
+    )
+    return Segmentation(
+        sdf=smoothed,
+        sdf_raw=raw,
+        sdf_normalized=normalized,
+        segment=segment,
+        n_segments=n_segments,
+        params=params,
+        time_s=times,
+        cluster=labels.astype(np.int64),
+    )
