@@ -135,6 +135,35 @@ def segment_object(store: Store, object_id: int, params=None) -> SegmentResult:
     return SegmentResult(seg_id, seg, mapping)
 
 
+def segment_ground_truth(store: Store, object_id: int, params=None) -> int:
+    """Store a generated object's ground-truth parts as its current segmentation.
+
+    The per-face SDF is computed as in the SDF segmentation (raw cone rays,
+    filled and smoothed), so the planner's grasp centre is placed the same
+    way; segment ``i`` is ground-truth part ``i``. This is the tutor-corrected
+    labelling that the paper's evaluation assumes. Returns the segmentation id.
+    """
+    from planner import sdf as sdf_mod
+    from planner.segmentation import SegmentationParams
+
+    params = params or SegmentationParams()
+    obj = store.get_object(object_id)
+    if obj.gt_face_part is None or obj.gt_part_names is None:
+        raise ValueError(f"object {obj.id} ({obj.name}) has no ground-truth parts "
+                         "(only generated objects do)")
+    vertices, faces = store.object_mesh(object_id)
+    raw = sdf_mod.compute_sdf(vertices, faces, rays=params.rays, cone_angle=params.cone_angle)
+    smooth, _ = sdf_mod.postprocess_sdf(raw, sdf_mod.face_adjacency(faces))
+    gt = np.asarray(obj.gt_face_part, dtype=np.int64)
+    if (gt < 0).any():
+        raise ValueError(f"object {obj.id} has faces without a ground-truth part")
+    mapping = {i: name for i, name in enumerate(obj.gt_part_names)}
+    return store.add_segmentation(
+        object_id, segment=gt, sdf=smooth, params=params, mode="ground_truth",
+        parts=default_parts(obj.category, mapping),
+    )
+
+
 def part_faces(store: Store, object_id: int, part: str) -> tuple[np.ndarray, object, object]:
     """Face indices of a labelled part of an object's current segmentation.
 
@@ -151,3 +180,138 @@ def part_faces(store: Store, object_id: int, part: str) -> tuple[np.ndarray, obj
             return idx, seg, row
     names = ", ".join(r.name for r in store.list_parts(seg.id)) or "none labelled"
     raise NotFound(f"object {object_id} has no part {part!r} (parts: {names})")
+
+
+# -- hands --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class HandInfo:
+    """What ``partgrasp hands list`` shows of a registered hand."""
+
+    name: str
+    urdf: str
+    n_fingers: int
+    n_joints: int
+    builtin: bool
+
+
+def ensure_hands(store: Store) -> None:
+    """Register the built-in hands (their descriptors ship with ``planner``)."""
+    from planner import hands
+
+    known = {h.name for h in store.list_hands()}
+    for name, path in hands.BUILTIN_HANDS.items():
+        if name not in known:
+            hand = hands.get_hand(name)
+            store.add_hand(name, urdf_path=str(hand.urdf), descriptor={"builtin": True,
+                           "descriptor_file": str(path)})
+
+
+def load_hand(store: Store, name: str):
+    """The ``planner.hands.HandDescriptor`` of a registered hand; ``NotFound`` otherwise."""
+    from pathlib import Path
+
+    from planner import hands
+
+    ensure_hands(store)
+    row = store.get_hand(name)
+    if name in hands.BUILTIN_HANDS:
+        # Built-ins load from the installed package, so a moved checkout still works.
+        return hands.get_hand(name)
+    urdf = Path(row.urdf_path)
+    return hands.hand_from_dict(dict(row.descriptor), base_dir=urdf.parent, urdf=urdf)
+
+
+def list_hands(store: Store) -> list[HandInfo]:
+    """The registered hands, built-in ones included."""
+    from planner import hands
+
+    ensure_hands(store)
+    out = []
+    for row in store.list_hands():
+        h = load_hand(store, row.name)
+        out.append(HandInfo(row.name, str(h.urdf), len(h.fingers), len(h.joints),
+                            row.name in hands.BUILTIN_HANDS))
+    return out
+
+
+def add_hand(store: Store, urdf, descriptor) -> HandInfo:
+    """Validate a user's hand (URDF + descriptor JSON) and register it.
+
+    The descriptor is loaded with the given URDF, so a bad file is refused
+    before anything is stored.
+    """
+    import json
+    from pathlib import Path
+
+    from planner import hands
+
+    urdf, descriptor = Path(urdf).resolve(), Path(descriptor).resolve()
+    if not urdf.is_file():
+        raise FileNotFoundError(f"no such URDF: {urdf}")
+    hand = hands.load_hand(descriptor, urdf=urdf)
+    if hand.name in hands.BUILTIN_HANDS:
+        raise ValueError(f"{hand.name!r} is a built-in hand; give yours another name")
+    data = json.loads(descriptor.read_text())
+    store.add_hand(hand.name, urdf_path=str(urdf), descriptor=data)
+    return HandInfo(hand.name, str(urdf), len(hand.fingers), len(hand.joints), False)
+
+
+# -- planning -----------------------------------------------------------------
+
+
+def plan_part(store: Store, object_id: int, part: str, hand_name: str, *, n_grasps: int,
+              seed: int = 0, max_candidates: int | None = None,
+              progress: Progress | None = None) -> dict:
+    """Plan grasps on a labelled part of a stored object and store the stable ones.
+
+    Returns a JSON-able report: the stored grasps (id, epsilon, contacts,
+    ``T_part_tcp``) and the planner's statistics.
+    """
+    from planner.grasp_planner import part_frame, plan_grasps
+
+    obj = store.get_object(object_id)
+    hand = load_hand(store, hand_name)
+    idx, seg, part_row = part_faces(store, object_id, part)
+    vertices, faces = store.object_mesh(object_id)
+    found = [0]
+
+    def on_candidate(done: int, grasps: int) -> None:
+        found[0] = grasps
+        if progress is not None:
+            progress(grasps, n_grasps)
+
+    result = plan_grasps(
+        vertices, faces, idx, seg.face_sdf, hand, n_grasps=n_grasps, seed=seed,
+        max_candidates=max_candidates, grasp_prohibited=part_row.grasp_prohibited, part=part,
+        progress=on_candidate,
+    )
+    T_obj_part = part_frame(vertices, faces, idx)
+    T_part_obj = np.linalg.inv(T_obj_part)
+    rows = []
+    for g in result.grasps:
+        c = g.contacts.transformed(T_part_obj)  # the store keeps contacts in the part frame
+        rows.append(dict(
+            object_id=obj.id, segmentation_id=seg.id, part_name=part, hand=hand.name,
+            T_part_tcp=g.T_part_tcp, T_object_part=T_obj_part, joints=g.joints,
+            contact_points=c.points, contact_normals=c.normals, epsilon=g.epsilon,
+            force_closure=g.force_closure, seed=seed,
+        ))
+    ids = store.add_grasps(rows)
+    s = result.stats
+    return {
+        "object": obj.id, "object_name": obj.name, "part": part, "hand": hand.name,
+        "seed": seed,
+        "grasps": [
+            {"id": gid, "epsilon": g.epsilon, "force_closure": g.force_closure,
+             "n_contacts": len(g.contacts), "fingers": g.fingers,
+             "T_part_tcp": np.asarray(g.T_part_tcp).tolist(),
+             "joints": np.asarray(g.joints).tolist(), "candidate": g.candidate}
+            for gid, g in zip(ids, result.grasps, strict=True)
+        ],
+        "stats": {"candidates": s.candidates, "grasps": s.grasps,
+                  "success_rate": s.grasps / s.candidates if s.candidates else 0.0,
+                  "rejections": dict(s.rejections), "queries": s.queries,
+                  "seconds": s.seconds},
+    }
