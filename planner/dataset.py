@@ -66,6 +66,10 @@ STYLES: dict[str, dict[str, tuple[str, ...]]] = {
 }
 """Discrete style axes per category, in the order they are dealt."""
 
+MAX_RIPPLES = 14
+"""Most grip rings / grooves / fins on one part: long parts get a coarser pitch
+instead of more faces."""
+
 
 @dataclass(frozen=True)
 class GeneratedObject:
@@ -274,12 +278,13 @@ def _hammer(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manif
     head = [h.translate((0.0, 0.0, zc)) for h in head]
 
     # ---- handle (revolved profile, optionally oval) ----
+    nzh = shapes.segments(res, 0.75)
     r0 = d("handle_radius", 0.0115, 0.0155)
     oval = handle_style == "oval"
     aspect = d("handle_aspect_ratio", 1.3, 1.6) if oval else d("handle_aspect_ratio", 1.0, 1.15)
     sx, sy = np.sqrt(aspect), 1.0 / np.sqrt(aspect)
     z_top = zc + 0.25 * hz
-    z = _end_spacing(0.0, z_top, nz)
+    z = _end_spacing(0.0, z_top, nzh)
     u = z / z_top
     if handle_style == "tapered":
         k = d("taper_ratio", 0.25, 0.45)
@@ -290,7 +295,8 @@ def _hammer(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manif
     elif handle_style == "grip_rings":
         a, pitch = d("ring_depth_ratio", 0.06, 0.11), d("ring_pitch", 0.01, 0.016)
         grip = d("grip_fraction", 0.3, 0.5) * z_top
-        z = _periodic_spacing(0.0, z_top, nz, 0.0, grip + pitch, pitch)
+        pitch = d.set("ring_pitch", max(pitch, grip / MAX_RIPPLES))
+        z = _periodic_spacing(0.0, z_top, nzh, 0.0, grip + pitch, pitch)
         u = z / z_top
         window = 1.0 - _smoothstep((z - grip) / (0.3 * pitch))
         r = r0 * (1.0 + a * window * (0.5 + 0.5 * np.cos(2 * np.pi * z / pitch)) ** 2)
@@ -389,15 +395,20 @@ def _screwdriver(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, 
     shaft: list[Manifold] = []
     z_s0, z_s1 = Lh - 0.5 * nose, L - tip_len
     nseg_s = shapes.segments(res, 0.5)
-    shaft.append(
-        mf.Manifold.cylinder(z_s1 - z_s0, rs, rs, nseg_s).translate((0, 0, z_s0))
-    )
+    shaft.append(mf.Manifold.cylinder(z_s1 - z_s0, rs, rs, nseg_s).translate((0, 0, z_s0)))
     if d.flag("bolster", 0.5):
         bl = d("bolster_length", 0.006, 0.012)
         shaft.append(
             mf.Manifold.cylinder(bl + 0.5 * nose, 1.9 * rs, 1.9 * rs, 6).translate((0, 0, z_s0))
         )
-    ring = np.column_stack([rs * shapes.circle(nseg_s), np.full(nseg_s, z_s1)])
+    # The tip hull starts TOL.embed down inside the shaft: solids that only
+    # touch along a face are not welded by the union.
+    ring = np.concatenate(
+        [
+            np.column_stack([rs * shapes.circle(nseg_s), np.full(nseg_s, z)])
+            for z in (z_s1 - TOL.embed, z_s1)
+        ]
+    )
     if styles["tip"] == "flat":
         w, th = d("blade_width_ratio", 1.9, 2.5) * rs, d("blade_thickness", 0.0005, 0.0009)
         edge = np.array(
@@ -422,7 +433,7 @@ def _screwdriver(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, 
 def _flashlight(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manifold]]:
     mf = _mf()
     nseg = shapes.segments(res)
-    nz = shapes.segments(res, 1.0)
+    nz = shapes.segments(res, 0.75)
     L = d("length", 0.13, 0.34)
     rb = d("body_radius", 0.011, 0.02)
     Lhd = d("head_length_fraction", 0.18, 0.32) * L
@@ -439,6 +450,7 @@ def _flashlight(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, M
     elif body_style == "grip_rings":
         a, pitch = d("groove_depth_ratio", 0.05, 0.1), d("groove_pitch", 0.007, 0.013)
         g0, g1 = d("grip_start_fraction", 0.15, 0.3) * Lb, d("grip_end_fraction", 0.6, 0.85) * Lb
+        pitch = d.set("groove_pitch", max(pitch, (g1 - g0) / MAX_RIPPLES))
         z = _periodic_spacing(0.0, Lb + min(0.004, 0.3 * Lhd), nz, g0 - pitch, g1 + pitch, pitch)
         u = z / Lb
         win = _smoothstep((z - g0) / pitch) * _smoothstep((g1 - z) / pitch)
@@ -486,7 +498,9 @@ def _flashlight(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, M
     else:
         rr = r_start + (rh - r_start) * _smoothstep(v / flare)
     if head_style == "straight" and d.flag("fins", 0.6):
-        pitch = d("fin_pitch", 0.003, 0.006)
+        pitch = d.set(
+            "fin_pitch", max(d("fin_pitch", 0.003, 0.006), 0.7 * Lhd / (MAX_RIPPLES // 2))
+        )
         zh = _periodic_spacing(Lb, L, nz, Lb + 0.1 * Lhd, Lb + 0.8 * Lhd, pitch)
         v = (zh - Lb) / Lhd
         rr = r_start + (rh - r_start) * _smoothstep(v / flare)
@@ -602,22 +616,21 @@ def _mug(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manifold
     t = d("wall", 0.0028, 0.006)
     tb = d("base", 0.005, 0.011)
 
+    # Outer radius as a function of height: r(z) = R * (c0 + c1 u + c2 u^2), u = z / H.
     profile = styles["profile"]
     if profile == "tapered":
         k = d("base_radius_ratio", 0.72, 0.88)
-
-        def Rz(zv):
-            return R * (k + (1 - k) * zv / H)
+        coef = (k, 1.0 - k, 0.0)
     elif profile == "barrel":
-        b = d("barrel_ratio", 0.08, 0.16)
-
-        def Rz(zv):
-            return R * (1 - b + 4 * b * (zv / H) * (1 - zv / H))
+        bulge = d("barrel_ratio", 0.08, 0.16)
+        coef = (1.0 - bulge, 4.0 * bulge, -4.0 * bulge)
     else:
         flare = d("flare_ratio", -0.03, 0.05)
+        coef = (1.0, flare, 0.0)
 
-        def Rz(zv):
-            return R * (1 + flare * zv / H)
+    def Rz(zv, coef=coef):
+        u = np.asarray(zv, dtype=np.float64) / H
+        return R * (coef[0] + coef[1] * u + coef[2] * u * u)
 
     cb = d("foot_round", 0.002, 0.005)
     fi = d("inner_fillet", 0.003, 0.008)
@@ -642,7 +655,7 @@ def _mug(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manifold
     z_top = H - d("handle_top_gap", 0.008, 0.02) - ht / 2
     z_bot = max(tb + ht / 2 + 0.004, d("handle_bottom_fraction", 0.12, 0.32) * H)
     z_bot = d.set("handle_bottom_z", min(z_bot, z_top - 0.035))
-    b = 0.5 * (z_top - z_bot)
+    half = 0.5 * (z_top - z_bot)
     zc = 0.5 * (z_top + z_bot)
     zs = np.linspace(z_bot, z_top, 32)
     x0 = float(Rz(zs).max()) + d("handle_clearance", 0.0, 0.003)
@@ -652,22 +665,22 @@ def _mug(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manifold
         egg = d("handle_egg_ratio", -0.25, 0.25)
         th_ = np.linspace(np.pi / 2, -np.pi / 2, 64)
         loop = np.column_stack(
-            [x0 + reach * np.cos(th_) * (1 + egg * np.sin(th_)), zc + b * np.sin(th_)]
+            [x0 + reach * np.cos(th_) * (1 + egg * np.sin(th_)), zc + half * np.sin(th_)]
         )
     elif hstyle == "d_shaped":
         straight = d("handle_straight_fraction", 0.15, 0.45) * reach
         straight = d.set(
-            "handle_straight", float(max(0.0, min(straight, reach - np.sqrt(0.8 * ht * b))))
+            "handle_straight", float(max(0.0, min(straight, reach - np.sqrt(0.8 * ht * half))))
         )
         th_ = np.linspace(np.pi / 2, -np.pi / 2, 64)
         arc = np.column_stack(
-            [x0 + straight + (reach - straight) * np.cos(th_), zc + b * np.sin(th_)]
+            [x0 + straight + (reach - straight) * np.cos(th_), zc + half * np.sin(th_)]
         )
         loop = np.concatenate([[[x0, z_top]], arc, [[x0, z_bot]]])
     else:
         # Corner radius above the half thickness, or the swept tube folds over.
         rc = max(0.8 * ht, d("handle_corner_drawn", 0.005, 0.009))
-        rc = d.set("handle_corner", float(min(rc, 0.9 * min(reach, b))))
+        rc = d.set("handle_corner", float(min(rc, 0.9 * min(reach, half))))
         slant = d("handle_slant_fraction", -0.2, 0.2) * reach
         a1 = np.linspace(np.pi / 2, 0.0, 12)
         a2 = np.linspace(0.0, -np.pi / 2, 12)

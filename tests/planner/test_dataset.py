@@ -230,6 +230,13 @@ def test_mug_is_open_cup_with_loop_handle(objects):
         assert handle[:, 2].min() > p["base"] and handle[:, 2].max() < H
 
 
+@pytest.mark.parametrize("seed", [1, 4, 6])
+def test_mug_handles_attach_at_both_ends_for_other_seeds(seed):
+    """Genus 1 needs both handle ends inside the wall, also on steep barrel walls."""
+    for o in dataset.generate_dataset({"mug": 10}, seed=seed, resolution=24):
+        assert tm(o).euler_number == 0, o.name
+
+
 # --------------------------------------------------------------------------- seeding
 
 
