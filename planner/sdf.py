@@ -617,7 +617,7 @@ def diffuse(
     rhs = m * v
     # SPD and diagonally dominant: Jacobi-preconditioned CG converges in tens of steps
     precond = sp.diags(1.0 / (m + tau * deg))
-    sol, info = spla.cg(system, rhs, x0=v, rtol=1e-8, maxiter=500, M=precond)
+    sol, info = spla.cg(system, rhs, x0=v, rtol=1e-6, maxiter=3000, M=precond)
     if info != 0:
         log.warning("SDF diffusion: CG did not converge (info=%d); using a direct solve", info)
         sol = spla.spsolve(system.tocsc(), rhs)

@@ -438,7 +438,12 @@ def connected_segments(
     g = sp.coo_matrix((np.ones(len(same)), (same[:, 0], same[:, 1])), shape=(n, n))
     n_comp, comp = connected_components(g, directed=False)
     w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
-    mean = np.bincount(comp, w * order_values, n_comp) / np.bincount(comp, w, n_comp)
+    wsum = np.bincount(comp, w, n_comp)
+    plain = np.bincount(comp, order_values, n_comp) / np.bincount(comp, minlength=n_comp)
+    # components of zero-area faces only fall back to the plain mean
+    mean = np.where(
+        wsum > 0, np.bincount(comp, w * order_values, n_comp) / np.where(wsum > 0, wsum, 1.0), plain
+    )
     # ties broken by the first face of the component, like CGAL's traversal order
     first = np.full(n_comp, n)
     np.minimum.at(first, comp, np.arange(n))

@@ -1,0 +1,147 @@
+"""SDF per face: known values on a cylinder and a box, CGAL's sampling and filters, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from planner import sdf
+
+
+def _cylinder(radius=0.02, height=0.3, sections=64, subdiv=0):
+    m = trimesh.creation.cylinder(radius=radius, height=height, sections=sections)
+    for _ in range(subdiv):
+        m = m.subdivide()
+    return m
+
+
+def test_disk_samples_follow_cgal_vogel_pattern():
+    s = sdf.disk_samples(25)
+    assert s.shape == (25, 3)
+    np.testing.assert_allclose(s[0], [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(np.hypot(s[:, 0], s[:, 1]), np.arange(25) / 25, atol=1e-12)
+    golden = (3.0 - math.sqrt(5.0)) * math.pi
+    np.testing.assert_allclose(math.atan2(s[1, 1], s[1, 0]), golden, atol=1e-12)
+    assert np.all(s[:, 2] == 1.0)
+
+
+def test_plane_basis_is_cgal_rule_and_orthonormal():
+    n = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.6, 0.0, 0.8], [0.48, 0.6, 0.64]])
+    b1, b2 = sdf.plane_basis(n)
+    np.testing.assert_allclose(b1[0], [1, 0, 0])  # a == 0 -> x axis
+    np.testing.assert_allclose(b1[2], [0, 1, 0])  # b == 0 -> y axis
+    for x in (b1, b2):
+        np.testing.assert_allclose(np.linalg.norm(x, axis=1), 1.0)
+        np.testing.assert_allclose(np.einsum("ij,ij->i", x, n), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", b1, b2), 0.0, atol=1e-12)
+
+
+def test_robust_mean_rejects_outliers_like_cgal():
+    d = np.array(
+        [
+            [1.0, 1.0, 1.1, 0.9, 10.0],  # 10 is > 1.5 MAD from the median: dropped
+            [2.0, np.nan, np.nan, np.nan, np.nan],  # one ray: its length
+            [np.nan] * 5,  # no ray: NaN
+            [1.0, 3.0, np.nan, np.nan, np.nan],  # even count: both kept, mean 2
+        ]
+    )
+    out = sdf.robust_mean(d, np.ones(5))
+    np.testing.assert_allclose(out[[0, 1, 3]], [1.0, 2.0, 2.0])
+    assert np.isnan(out[2])
+
+
+def test_cylinder_sdf_is_near_its_diameter_away_from_the_caps():
+    m = _cylinder(subdiv=1)
+    raw = sdf.compute_sdf(m.vertices, m.faces)
+    c = m.triangles_center
+    side = (np.abs(m.face_normals[:, 2]) < 1e-6) & (np.abs(c[:, 2]) < 0.15 - 0.06)
+    assert side.sum() > 100
+    assert not np.any(np.isnan(raw))
+    med = float(np.median(raw[side]))
+    # the 120 degree cone averages chords 2 r cos(phi) and tilted ones 2 r / cos(t)
+    assert abs(med - 0.04) < 0.1 * 0.04, med
+    assert float(np.std(raw[side])) < 0.05 * 0.04
+
+
+def test_box_sdf_is_its_thickness_on_the_large_faces():
+    m = trimesh.creation.box(extents=[0.2, 0.2, 0.02])
+    for _ in range(4):
+        m = m.subdivide()
+    raw = sdf.compute_sdf(m.vertices, m.faces)
+    c = m.triangles_center
+    centre = (
+        (np.abs(m.face_normals[:, 2]) > 0.99) & (np.abs(c[:, 0]) < 0.05) & (np.abs(c[:, 1]) < 0.05)
+    )
+    # rays within 60 degrees of the normal cross the slab: 0.02 / cos(angle)
+    exp = np.mean(
+        0.02 / np.cos(np.arctan(np.hypot(*sdf.disk_samples(25)[:, :2].T) * math.tan(math.pi / 3)))
+    )
+    np.testing.assert_allclose(np.median(raw[centre]), exp, rtol=0.1)
+    assert 0.02 <= np.median(raw[centre]) < 0.03
+
+
+def test_face_adjacency_skips_boundary_and_non_manifold_edges():
+    faces = np.array([[0, 1, 2], [0, 2, 3], [0, 2, 4], [1, 5, 2]])
+    adj = sdf.face_adjacency(faces)
+    # edge (0, 2) is shared by three faces: left out; edge (1, 2) by faces 0 and 3
+    assert adj.tolist() == [[0, 3]]
+
+
+def test_fill_missing_uses_neighbours_then_minimum():
+    values = np.array([1.0, np.nan, 3.0, np.nan])
+    adj = np.array([[0, 1], [1, 2]])  # face 3 is isolated
+    out = sdf.fill_missing(values, adj)
+    np.testing.assert_allclose(out, [1.0, 2.0, 3.0, 1.0])
+    with pytest.raises(ValueError):
+        sdf.fill_missing(np.full(3, np.nan), adj)
+
+
+def test_bilateral_window_and_constant_values():
+    assert [sdf.window_size(n) for n in (1000, 2000, 8000, 10000, 50000)] == [1, 2, 3, 3, 6]
+    m = _cylinder(sections=16)
+    adj = sdf.face_adjacency(m.faces)
+    out = sdf.bilateral_smooth(np.full(len(m.faces), 0.5), adj)
+    np.testing.assert_allclose(out, 0.5)
+
+
+def test_ring_neighbourhoods_match_breadth_first_search():
+    import networkx as nx
+
+    m = _cylinder(sections=12)
+    adj = sdf.face_adjacency(m.faces)
+    rows, cols, ring = sdf.ring_neighbourhoods(len(m.faces), adj, 3)
+    g = nx.Graph()
+    g.add_nodes_from(range(len(m.faces)))
+    g.add_edges_from(adj.tolist())
+    for src in (0, 5, 17):
+        want = nx.single_source_shortest_path_length(g, src, cutoff=3)
+        got = dict(zip(cols[rows == src].tolist(), ring[rows == src].tolist(), strict=True))
+        assert got == want
+
+
+def test_open_mesh_degenerate_and_non_manifold_faces_still_give_an_sdf():
+    m = _cylinder(subdiv=1)
+    keep = np.abs(m.face_normals[:, 2]) < 0.5  # drop both caps: an open tube
+    v = m.vertices.copy()
+    f = m.faces[keep]
+    # a degenerate (zero-area) face and a fin on an existing edge (non-manifold)
+    f = np.vstack([f, [f[0, 0], f[0, 1], f[0, 0]], [f[1, 0], f[1, 1], len(v)]])
+    v = np.vstack([v, v[f[1, 0]] + [0.0, 0.0, 0.01]])
+    raw = sdf.compute_sdf(v, f)
+    assert np.isnan(raw[-2])  # degenerate: no normal, no value
+    assert np.count_nonzero(np.isfinite(raw)) > 0.8 * len(f)
+    adj = sdf.face_adjacency(f)
+    smooth, norm = sdf.postprocess_sdf(raw, adj)
+    assert np.all(np.isfinite(smooth)) and np.all((norm >= 0) & (norm <= 1))
+
+
+def test_bad_arrays_raise_clear_errors():
+    with pytest.raises(ValueError, match="no faces"):
+        sdf.compute_sdf(np.zeros((3, 3)), np.zeros((0, 3), dtype=int))
+    with pytest.raises(ValueError, match="outside"):
+        sdf.compute_sdf(np.zeros((3, 3)), np.array([[0, 1, 5]]))
+    with pytest.raises(ValueError, match="triangles"):
+        sdf.compute_sdf(np.zeros((4, 3)), np.array([[0, 1, 2, 3]]))

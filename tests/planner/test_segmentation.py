@@ -1,0 +1,259 @@
+"""SDF segmentation: known parts of a box-plus-cylinder hammer, robustness, CGAL comparison."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from planner import sdf
+from planner import segmentation as seg
+
+HANDLE_R, HANDLE_L = 0.016, 0.30
+HEAD = (0.12, 0.04, 0.045)
+HEAD_X = 0.02
+
+
+def _hammer_base(sections=48):
+    handle = trimesh.creation.cylinder(radius=HANDLE_R, height=HANDLE_L, sections=sections)
+    head = trimesh.creation.box(extents=HEAD)
+    head.apply_translation([HEAD_X, 0, HANDLE_L / 2 - 0.010])
+    return trimesh.boolean.union([handle, head], engine="manifold")
+
+
+@cache
+def hammer(target_faces: int):
+    """Watertight hammer refined (flat, geometry unchanged) to about ``target_faces``."""
+    import manifold3d
+
+    base = _hammer_base()
+    man = manifold3d.Manifold(
+        manifold3d.Mesh(
+            vert_properties=np.asarray(base.vertices, dtype=np.float32),
+            tri_verts=np.asarray(base.faces, dtype=np.uint32),
+        )
+    )
+    lo, hi = 1e-4, 0.3
+    best = None
+    for _ in range(40):
+        mid = np.sqrt(lo * hi)
+        mm = man.refine_to_length(mid).to_mesh()
+        cand = trimesh.Trimesh(np.asarray(mm.vert_properties)[:, :3], np.asarray(mm.tri_verts))
+        if best is None or abs(len(cand.faces) - target_faces) < abs(
+            len(best.faces) - target_faces
+        ):
+            best = cand
+        if abs(len(cand.faces) - target_faces) <= 0.05 * target_faces:
+            break
+        lo, hi = (mid, hi) if len(cand.faces) > target_faces else (lo, mid)
+    assert best.is_watertight
+    return np.asarray(best.vertices, dtype=np.float64), np.asarray(best.faces, dtype=np.int64)
+
+
+def head_truth(vertices, faces):
+    """Ground truth part per face: 1 head (inside the head box), 0 handle."""
+    c = vertices[faces].mean(axis=1)
+    z0 = HANDLE_L / 2 - 0.010 - HEAD[2] / 2
+    # the head's bottom face (z = z0, around the handle) belongs to the head
+    return ((c[:, 2] > z0 - 1e-5) | (np.abs(c[:, 0]) > HANDLE_R + 1e-4)).astype(np.int64)
+
+
+def rand_index(a, b):
+    from sklearn.metrics import rand_score
+
+    return float(rand_score(a, b))
+
+
+def spanning_segments(segment, truth, min_share=0.02):
+    """Segments with more than ``min_share`` of their faces in each of two parts."""
+    out = []
+    for s in np.unique(segment):
+        share = np.bincount(truth[segment == s], minlength=2) / np.count_nonzero(segment == s)
+        if share.min() > min_share:
+            out.append(int(s))
+    return out
+
+
+@pytest.mark.parametrize("cgal", [False, True])
+def test_hammer_splits_into_head_and_handle(cgal):
+    v, f = hammer(10000)
+    s = seg.segment_mesh(v, f, seg.SegmentationParams(cgal_compatible=cgal))
+    truth = head_truth(v, f)
+    assert s.segment.shape == (len(f),) and s.segment.dtype == np.int64
+    assert set(np.unique(s.segment)) == set(range(s.n_segments))
+    assert s.n_segments >= 2
+    assert spanning_segments(s.segment, truth) == []
+    assert rand_index(truth, s.segment) > 0.95
+    # segments are numbered by mean SDF: the thick head has the largest
+    head_seg = np.bincount(s.segment[truth == 1]).argmax()
+    handle_seg = np.bincount(s.segment[truth == 0]).argmax()
+    assert head_seg > handle_seg
+    # metric SDF: handle about its 32 mm diameter, head thicker
+    assert abs(np.median(s.sdf[truth == 0]) - 2 * HANDLE_R) < 0.15 * 2 * HANDLE_R
+    assert np.median(s.sdf[truth == 1]) > 1.2 * np.median(s.sdf[truth == 0])
+    np.testing.assert_allclose([s.sdf_normalized.min(), s.sdf_normalized.max()], [0, 1])
+
+
+def test_default_mode_gives_the_same_parts_at_2k_10k_and_50k_faces():
+    results = {}
+    for n in (2000, 10000, 50000):
+        v, f = hammer(n)
+        s = seg.segment_mesh(v, f)
+        results[n] = (v, f, s)
+        truth = head_truth(v, f)
+        assert spanning_segments(s.segment, truth) == [], n
+    counts = {n: r[2].n_segments for n, r in results.items()}
+    assert len(set(counts.values())) == 1, counts
+    # carry the 50k labels to the coarser meshes by nearest face centroid
+    from scipy.spatial import cKDTree
+
+    v50, f50, s50 = results[50000]
+    tree = cKDTree(v50[f50].mean(axis=1))
+    for n in (2000, 10000):
+        v, f, s = results[n]
+        _, idx = tree.query(v[f].mean(axis=1))
+        assert rand_index(s.segment, s50.segment[idx]) > 0.95, n
+
+
+def test_cgal_compatible_mode_depends_on_triangulation_like_cgal():
+    # CGAL's per-face weights: the same shape at another resolution gives other counts
+    counts = set()
+    for n in (2000, 50000):
+        v, f = hammer(n)
+        counts.add(seg.segment_mesh(v, f, seg.SegmentationParams(cgal_compatible=True)).n_segments)
+    assert len(counts) == 2
+
+
+def test_steps_have_known_answers():
+    np.testing.assert_allclose(
+        seg.log_normalize(np.array([0.0, 1.0, 0.2])), [0, 1, np.log(2) / np.log(6)]
+    )
+    # two well separated value groups: two components, posteriors near 0/1
+    x = np.r_[np.full(200, 0.2), np.full(100, 0.8)] + np.linspace(-0.01, 0.01, 300)
+    p, means = seg.fit_mixture(x, 2, cgal_compatible=True)
+    np.testing.assert_allclose(means, [0.2, 0.8], atol=0.01)
+    assert np.all(p[:200, 0] > 0.99) and np.all(p[200:, 1] > 0.99)
+    # alpha expansion: a chain with noisy unaries is smoothed to two runs
+    unary = np.zeros((10, 2))
+    unary[:5, 1] = 1.0
+    unary[5:, 0] = 1.0
+    unary[2] = [1.0, 0.0]  # one noisy site that a strong edge weight overrules
+    edges = np.column_stack([np.arange(9), np.arange(1, 10)])
+    lab = seg.alpha_expansion(unary, edges, np.full(9, 0.8), np.argmin(unary, axis=1))
+    assert lab.tolist() == [0] * 5 + [1] * 5
+    segm, n = seg.connected_segments(
+        np.array([1, 1, 0, 0, 1]), edges[:4], np.array([5, 5, 1, 1, 9.0])
+    )
+    assert n == 3 and segm.tolist() == [1, 1, 0, 0, 2]
+
+
+def test_dihedral_cost_concave_cheaper_than_convex_flat_dearest():
+    # two faces folded by 90 degrees along the x axis, as a ridge (convex) and a valley
+    v = np.array(
+        [[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, 0, -1], [0.5, 0, 1], [0.5, -1, 0]], float
+    )
+    f = np.array([[0, 1, 2], [1, 0, 3], [1, 0, 4], [1, 0, 5]])
+    adj = np.array([[0, 1], [0, 2], [0, 3]])
+    edges = np.array([[0, 1]] * 3)
+    cost = seg.dihedral_cost(v, f, adj, edges)
+    # f1's free vertex (z = -1) lies behind f0 (normal +z): a ridge, convex
+    np.testing.assert_allclose(cost, [-np.log(0.08 * 0.5), -np.log(0.5), -np.log(5e-6)])
+
+
+def test_bad_meshes_give_a_segmentation_or_a_clear_error():
+    v, f = hammer(2000)
+    c = v[f].mean(axis=1)
+    open_f = f[~(c[:, 2] < -HANDLE_L / 2 + 1e-6)]  # hole: the handle's end cap removed
+    extra = np.array([[open_f[0, 0], open_f[0, 1], open_f[0, 0]]])  # degenerate face
+    bad = np.vstack([open_f, extra])
+    s = seg.segment_mesh(v, bad)
+    assert s.segment.shape == (len(bad),) and np.all(np.isfinite(s.sdf))
+    assert np.isnan(s.sdf_raw[-1])
+    # an STL-like vertex soup: every face has its own vertices
+    soup_v = v[f].reshape(-1, 3)
+    soup_f = np.arange(len(soup_v)).reshape(-1, 3)
+    s2 = seg.segment_mesh(soup_v, soup_f)
+    assert s2.n_segments < 10
+    with pytest.raises(ValueError):
+        seg.segment_mesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=int))
+    with pytest.raises(ValueError):
+        seg.SegmentationParams(clusters=0)
+
+
+def test_to_json_dict_round_trips():
+    v, f = hammer(2000)
+    s = seg.segment_mesh(v, f)
+    d = json.loads(json.dumps(s.to_json_dict()))
+    assert d["faces"] == len(f) and d["n_segments"] == s.n_segments
+    assert len(d["sdf"]) == len(d["segment"]) == len(d["sdf_normalized"]) == len(f)
+    assert d["params"]["clusters"] == 5 and "sdf" in d["time_s"]
+
+
+# --------------------------------------------------------------------- CGAL reference
+
+
+def _shared() -> Path:
+    env = os.environ.get("PARTGRASP_SHARED")
+    return Path(env) if env else Path(__file__).resolve().parents[2].parent / "shared"
+
+
+@cache
+def _cgal_exe() -> Path | None:
+    build = _shared() / "tools" / "cgal-ref" / "build.sh"
+    in_ci = os.environ.get("CI", "").lower() == "true"
+    reason = None
+    if not build.exists():
+        reason = f"{build} not found"
+    else:
+        p = subprocess.run(["sh", str(build)], capture_output=True, text=True)
+        if p.returncode == 0:
+            exe = Path(p.stdout.strip().splitlines()[-1])
+            if exe.exists():
+                return exe
+        reason = "cgal-ref did not build (apt-get install libcgal-dev libgmp-dev libmpfr-dev g++): "
+        reason += p.stderr.strip()[-300:]
+    if in_ci:
+        pytest.fail(reason)
+    pytest.skip(reason)
+    return None
+
+
+def _run_cgal(vertices, faces, tmp_path, *extra):
+    exe = _cgal_exe()
+    off = tmp_path / "mesh.off"
+    with open(off, "w") as fh:
+        fh.write(f"OFF\n{len(vertices)} {len(faces)} 0\n")
+        np.savetxt(fh, vertices, fmt="%.17g")
+        np.savetxt(fh, np.hstack([np.full((len(faces), 1), 3), faces]), fmt="%d")
+    out = tmp_path / "out.json"
+    subprocess.run([str(exe), str(off), str(out), *extra], check=True, capture_output=True)
+    return json.loads(out.read_text())
+
+
+def test_cgal_compatible_matches_cgal_reference(tmp_path):
+    v, f = hammer(10000)
+    ref = _run_cgal(v, f, tmp_path, "--cluster-ids")
+    ours = seg.segment_mesh(v, f, seg.SegmentationParams(cgal_compatible=True))
+    raw_ref = np.array([np.nan if x is None or x < 0 else x for x in ref["sdf_raw"]])
+    ok = np.isfinite(raw_ref) & np.isfinite(ours.sdf_raw)
+    assert ok.mean() > 0.99
+    assert np.corrcoef(raw_ref[ok], ours.sdf_raw[ok])[0, 1] >= 0.95
+    np.testing.assert_allclose(ours.sdf_normalized, ref["sdf"], atol=1e-6)
+    # CGAL's MaxFlow-backed alpha expansion stops at labelings of higher energy than
+    # a converged expansion reaches on the same terms; ours is never worse than CGAL's
+    adj, shared = sdf.face_adjacency(f, return_edges=True)
+    proba, _ = seg.fit_mixture(seg.log_normalize(ours.sdf_normalized), 5, cgal_compatible=True)
+    unary = seg.data_cost(proba)
+    w = 26.0 * seg.dihedral_cost(v, f, adj, shared)
+
+    def energy(lab):
+        return unary[np.arange(len(lab)), lab].sum() + w[lab[adj[:, 0]] != lab[adj[:, 1]]].sum()
+
+    assert energy(ours.cluster) <= energy(np.asarray(ref["segment"])) + 1e-6
+    assert rand_index(ours.segment, np.asarray(ref["segment"])) > 0.75
