@@ -57,7 +57,7 @@ def _progress_bar(total: int, desc: str) -> tuple[Callable[[int, int], None], Ca
     from tqdm import tqdm
 
     # disable=None: a bar on a terminal, nothing in logs and pipes
-    bar = tqdm(total=total, desc=desc, unit="obj", file=sys.stderr, leave=False, disable=None)
+    bar = tqdm(total=total, desc=desc, file=sys.stderr, leave=False, disable=None)
 
     def update(done: int, total_now: int) -> None:
         bar.total = total_now
@@ -323,8 +323,19 @@ def cmd_quality(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from server import pipeline
 
+    if not 1 <= args.grasps <= 100:
+        raise UsageError("--grasps must be between 1 and 100")
     with _open_store(args) as store:
-        pipeline.run_demo(store, hand=args.hand, grasps_per_part=args.grasps, out=sys.stdout)
+        print(f"store: {store.path}")
+        summary = pipeline.run_demo(
+            store, hand=args.hand, grasps_per_part=args.grasps, progress=_progress_bar,
+            say=print,
+        )
+    print(f"{'category':<13} {'objects':>7} {'segmented':>9} {'segments':>8} {'parts':>5} "
+          f"{'grasps':>6}")
+    for name, row in summary.items():
+        print(f"{name:<13} {row['objects']:>7} {row['segmented']:>9} {row['segments']:>8} "
+              f"{row['parts']:>5} {row['grasps']:>6}")
     return 0
 
 

@@ -315,3 +315,129 @@ def plan_part(store: Store, object_id: int, part: str, hand_name: str, *, n_gras
                   "rejections": dict(s.rejections), "queries": s.queries,
                   "seconds": s.seconds},
     }
+
+
+# -- the demo's offline part --------------------------------------------------
+
+
+ProgressFactory = Callable[[int, str], tuple[Progress, Callable[[], None]]]
+"""``factory(total, description) -> (update(done, total), close())``: a progress bar."""
+
+
+def _no_progress(total: int, desc: str) -> tuple[Progress, Callable[[], None]]:
+    return (lambda done, total: None), (lambda: None)
+
+
+def _segment_worker(store_path: str, object_id: int) -> tuple[int, int, int]:
+    from db import Store
+
+    with Store(store_path) as store:
+        r = segment_object(store, object_id)
+        named = sum(1 for v in r.part_of_segment.values() if v is not None)
+        return object_id, r.segmentation.n_segments, named
+
+
+def _plan_worker(store_path: str, object_id: int, part: str, hand: str, n: int,
+                 seed: int) -> tuple[int, str, int, int]:
+    from db import Store
+
+    with Store(store_path) as store:
+        r = plan_part(store, object_id, part, hand, n_grasps=n, seed=seed,
+                      max_candidates=20 * n)
+        return object_id, part, r["stats"]["grasps"], r["stats"]["candidates"]
+
+
+def _run_parallel(fn, jobs: list[tuple], workers: int, progress: Progress) -> list:
+    """Run ``fn(*job)`` for every job on ``workers`` processes (1 = in this process)."""
+    results = []
+    if workers <= 1:
+        for i, job in enumerate(jobs):
+            results.append(fn(*job))
+            progress(i + 1, len(jobs))
+        return results
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn: pybullet and Embree do not survive fork cleanly
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(fn, *job) for job in jobs]
+        for i, fut in enumerate(as_completed(futures)):
+            results.append(fut.result())
+            progress(i + 1, len(jobs))
+    return results
+
+
+def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5, seed: int = 0,
+             workers: int | None = None, progress: ProgressFactory = _no_progress,
+             say: Callable[[str], None] = log.info) -> dict:
+    """The offline pipeline on the embedded default, picking up where it left off.
+
+    Generates the default data set into the store if it holds no objects,
+    registers the built-in hands, segments every unsegmented object (mapping
+    segments to the category's parts with default labels) and plans
+    ``grasps_per_part`` grasps with ``hand`` on every labelled part that has
+    none yet. Returns a summary per category.
+    """
+    import os
+
+    from planner import dataset
+
+    workers = workers or min(2, os.cpu_count() or 1)
+    ensure_categories(store)
+    ensure_hands(store)
+    load_hand(store, hand)  # fail early on an unknown hand
+    if not store.list_objects():
+        counts = dataset.default_counts()
+        update, close = progress(sum(counts.values()), "generating")
+        try:
+            objects = dataset.generate_dataset(counts, seed=seed, progress=update)
+        finally:
+            close()
+        added, _ = store_generated(store, objects)
+        say(f"generated and stored {added} objects")
+
+    todo = [o.id for o in store.list_objects() if o.status == "unsegmented"]
+    if todo:
+        update, close = progress(len(todo), "segmenting")
+        try:
+            _run_parallel(_segment_worker, [(str(store.path), i) for i in todo], workers, update)
+        finally:
+            close()
+        say(f"segmented {len(todo)} objects")
+
+    planned = {(g.object_id, g.part_name) for g in store.list_grasps(hand=hand)}
+    jobs = []
+    for obj in store.list_objects():
+        seg = store.current_segmentation(obj.id)
+        if seg is None:
+            continue
+        for part in store.list_parts(seg.id):
+            if not part.grasp_prohibited and (obj.id, part.name) not in planned:
+                jobs.append((str(store.path), obj.id, part.name, hand, grasps_per_part, seed))
+    if jobs:
+        update, close = progress(len(jobs), f"planning ({hand})")
+        try:
+            _run_parallel(_plan_worker, jobs, workers, update)
+        finally:
+            close()
+        say(f"planned grasps on {len(jobs)} parts")
+    return demo_summary(store, hand)
+
+
+def demo_summary(store: Store, hand: str) -> dict:
+    """Per category: objects, segments, parts mapped and grasps of ``hand``."""
+    summary: dict[str, dict] = {}
+    grasps = store.list_grasps(hand=hand)
+    for obj in store.list_objects():
+        row = summary.setdefault(obj.category, {"objects": 0, "segmented": 0, "segments": 0,
+                                                "parts": 0, "grasps": 0})
+        row["objects"] += 1
+        seg = store.current_segmentation(obj.id)
+        if seg is not None:
+            row["segmented"] += 1
+            row["segments"] += seg.n_segments
+            row["parts"] += len(store.list_parts(seg.id))
+    by_object = {o.id: o.category for o in store.list_objects()}
+    for g in grasps:
+        summary[by_object[g.object_id]]["grasps"] += 1
+    return summary

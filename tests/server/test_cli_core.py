@@ -1,0 +1,168 @@
+"""The ``partgrasp`` command line: the offline commands of issues 2-4, end to end."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+
+import numpy as np
+import pytest
+import trimesh
+
+from db import Store
+from server.cli import build_parser, main
+
+COMMANDS = ("demo", "dataset", "import", "db", "objects", "segment", "hands", "plan", "render",
+            "quality")
+
+
+def run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture()
+def home(tmp_path, monkeypatch):
+    h = tmp_path / "home"
+    monkeypatch.setenv("PARTGRASP_HOME", str(h))
+    return h
+
+
+def test_help_lists_every_command(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--help"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    for name in COMMANDS:
+        assert name in out
+
+
+def _leaf_commands(parser, prefix=()):
+    import argparse
+
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        yield prefix
+        return
+    for name, child in subs[0].choices.items():
+        yield from _leaf_commands(child, (*prefix, name))
+
+
+@pytest.mark.parametrize("command", list(_leaf_commands(build_parser())), ids=" ".join)
+def test_every_command_has_help(capsys, command):
+    with pytest.raises(SystemExit) as info:
+        main([*command, "--help"])
+    assert info.value.code == 0
+    assert "usage: partgrasp " + " ".join(command) in capsys.readouterr().out
+
+
+def test_dataset_generate_into_db(capsys, home, tmp_path):
+    out_dir = tmp_path / "d"
+    code, out, _ = run(capsys, "dataset", "generate", "--out", str(out_dir), "--seed", "3",
+                       "--count", "hammer=2", "--count", "mug=1", "--into-db")
+    assert code == 0, out
+    manifest = json.loads((out_dir / "manifest.json").read_text())
+    names = sorted(o["name"] for o in manifest["objects"])
+    assert names == ["hammer_000", "hammer_001", "mug_000"]
+    parts = json.loads((out_dir / "hammer" / "hammer_000.parts.json").read_text())
+    mesh = trimesh.load(out_dir / "hammer" / "hammer_000.ply", process=False)
+    assert len(parts["face_parts"]) == len(mesh.faces)
+    assert set(parts["face_parts"]) == {"head", "handle"}
+    with Store(home / "partgrasp.sqlite") as store:
+        stored = {o.name: o for o in store.list_objects()}
+        assert sorted(stored) == names
+        v, f = store.object_mesh(stored["hammer_000"].id)
+    np.testing.assert_array_equal(f, mesh.faces)
+    # a second run stores nothing twice
+    code, out, _ = run(capsys, "dataset", "generate", "--out", str(out_dir), "--seed", "3",
+                       "--count", "hammer=2", "--into-db")
+    assert code == 0 and "0 objects" in out and "2 already there" in out
+
+
+@pytest.mark.parametrize(
+    "count, message",
+    [("hammer", "CATEGORY=N"), ("anvil=3", "unknown category 'anvil'"),
+     ("mug=two", "whole number"), ("mug=-1", "between 0 and 10000")],
+)
+def test_dataset_generate_rejects_bad_counts(capsys, home, tmp_path, count, message):
+    code, _, err = run(capsys, "dataset", "generate", "--out", str(tmp_path / "d"),
+                       "--count", count)
+    assert code == 2
+    assert message in err and err.count("\n") == 1
+    assert not (tmp_path / "d").exists()
+
+
+def _box_file(tmp_path, name="box.stl", scale=1.0):
+    path = tmp_path / name
+    trimesh.creation.box(extents=(0.03 * scale, 0.03 * scale, 0.3 * scale)).export(path)
+    return path
+
+
+def test_import_stores_and_reports(capsys, home, tmp_path):
+    code, out, _ = run(capsys, "import", str(_box_file(tmp_path, scale=1000)), "--category",
+                       "hammer", "--units", "mm", "--name", "stick")
+    assert code == 0
+    assert "scaled from mm to metres" in out and "watertight" in out
+    with Store(home / "partgrasp.sqlite") as store:
+        obj = store.find_object("stick")
+        assert obj.source == "imported"
+        assert obj.extents.max() == pytest.approx(0.3)
+
+
+def test_import_rejects_with_one_line_and_stores_nothing(capsys, home, tmp_path):
+    bad = tmp_path / "empty.obj"
+    bad.write_bytes(b"")
+    code, _, err = run(capsys, "import", str(bad), "--category", "hammer")
+    assert code == 2 and "empty file" in err and err.count("\n") == 1
+    # units mistake: a 300 m hammer
+    code, _, err = run(capsys, "import", str(_box_file(tmp_path, scale=1000)), "--category",
+                       "hammer")
+    assert code == 2 and "--units mm" in err
+    code, _, err = run(capsys, "import", str(_box_file(tmp_path)), "--category", "anvil")
+    assert code == 2 and "unknown category" in err
+    code, out, _ = run(capsys, "db", "info")
+    assert "objects: 0" in out
+
+
+def test_db_check_finds_a_corrupted_row(capsys, home, tmp_path):
+    run(capsys, "import", str(_box_file(tmp_path)), "--category", "hammer")
+    code, out, _ = run(capsys, "db", "check")
+    assert code == 0 and "ok" in out
+    con = sqlite3.connect(home / "partgrasp.sqlite")
+    con.execute("UPDATE meshes SET data = X'00'")
+    con.commit()
+    con.close()
+    code, out, _ = run(capsys, "db", "check")
+    assert code == 1 and "problem" in out
+
+
+def test_quality_command(capsys, tmp_path):
+    # three contacts 120 degrees apart on a unit sphere's equator: force closure
+    angles = np.deg2rad([0, 120, 240])
+    points = np.stack([np.cos(angles), np.sin(angles), np.zeros(3)], axis=1)
+    spec = {"points": points.tolist(), "normals": points.tolist(),
+            "center_of_mass": [0, 0, 0], "radius": 1.0}
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(spec))
+    code, out, _ = run(capsys, "quality", "--contacts", str(path), "--mu", "0.5")
+    result = json.loads(out)
+    assert code == 0 and result["force_closure"] and result["epsilon"] > 0
+    code, out, _ = run(capsys, "quality", "--contacts", str(path), "--mu", "0")
+    assert not json.loads(out)["force_closure"]
+    path.write_text("{not json")
+    code, _, err = run(capsys, "quality", "--contacts", str(path))
+    assert code == 2 and "not valid JSON" in err
+
+
+def test_unknown_object_is_a_clear_error(capsys, home):
+    code, _, err = run(capsys, "plan", "--object", "nothing_here", "--part", "handle",
+                       "--hand", "panda", "--grasps", "1")
+    assert code == 2 and "nothing_here" in err
+
+
+def test_hands_list_shows_builtins(capsys, home):
+    code, out, _ = run(capsys, "hands", "list")
+    assert code == 0
+    assert "panda" in out and "2 fingers" in out
+    assert "barrett_bh8" in out and "3 fingers" in out
