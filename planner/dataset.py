@@ -71,9 +71,12 @@ MAX_RIPPLES = 14
 instead of more faces."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GeneratedObject:
     """One generated object with per-face ground-truth parts.
+
+    Compared by identity (``eq=False``): its fields are arrays; compare
+    ``vertices.tobytes()`` etc. to test equality of content.
 
     Attributes
     ----------

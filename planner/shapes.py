@@ -13,7 +13,7 @@ manifold3d is imported lazily so ``import planner.shapes`` stays cheap.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -215,7 +215,9 @@ def sweep(
     return mf.Manifold(mesh)
 
 
-def radial_warp(solid: Manifold, factor) -> Manifold:
+def radial_warp(
+    solid: Manifold, factor: Callable[[np.ndarray, np.ndarray], np.ndarray]
+) -> Manifold:
     """Scale each vertex's distance from the ``z`` axis by ``factor(theta, z)``.
 
     ``factor`` takes ``theta (n,)`` (radians, from ``+x`` towards ``+y``) and
