@@ -85,9 +85,10 @@ def _write_json(path: str, payload: dict) -> None:
 def cmd_dataset_generate(args: argparse.Namespace) -> int:
     from planner import dataset
 
-    counts = _parse_counts(args.count)
-    if counts is None:
-        counts = {name: c.default_count for name, c in _categories().items()}
+    given = _parse_counts(args.count) or {}
+    if args.only and not given:
+        raise UsageError("--only needs at least one --count CATEGORY=N")
+    counts = given if args.only else {**dataset.default_counts(), **given}
     total = sum(counts.values())
     update, close = _progress_bar(total, "generating")
     try:
@@ -384,8 +385,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, default=0, help="data set seed (default 0)")
     g.add_argument(
         "--count", action="append", metavar="CATEGORY=N",
-        help="objects of a category (repeatable); without it every category gets its default",
+        help="objects of a category (repeatable); other categories keep their defaults",
     )
+    g.add_argument("--only", action="store_true",
+                   help="generate only the categories named with --count")
     g.add_argument("--format", choices=("ply", "obj"), default="ply", help="mesh file format")
     g.add_argument("--resolution", type=int, default=48,
                    help="segments around a circle (default 48)")

@@ -60,7 +60,7 @@ def test_every_command_has_help(capsys, command):
 def test_dataset_generate_into_db(capsys, home, tmp_path):
     out_dir = tmp_path / "d"
     code, out, _ = run(capsys, "dataset", "generate", "--out", str(out_dir), "--seed", "3",
-                       "--count", "hammer=2", "--count", "mug=1", "--into-db")
+                       "--count", "hammer=2", "--count", "mug=1", "--only", "--into-db")
     assert code == 0, out
     manifest = json.loads((out_dir / "manifest.json").read_text())
     names = sorted(o["name"] for o in manifest["objects"])
@@ -76,7 +76,7 @@ def test_dataset_generate_into_db(capsys, home, tmp_path):
     np.testing.assert_array_equal(f, mesh.faces)
     # a second run stores nothing twice
     code, out, _ = run(capsys, "dataset", "generate", "--out", str(out_dir), "--seed", "3",
-                       "--count", "hammer=2", "--into-db")
+                       "--count", "hammer=2", "--only", "--into-db")
     assert code == 0 and "0 objects" in out and "2 already there" in out
 
 
@@ -91,6 +91,21 @@ def test_dataset_generate_rejects_bad_counts(capsys, home, tmp_path, count, mess
     assert code == 2
     assert message in err and err.count("\n") == 1
     assert not (tmp_path / "d").exists()
+
+
+def test_dataset_count_overrides_one_category(monkeypatch, tmp_path):
+    from planner import dataset
+
+    seen = {}
+
+    def fake_generate(counts, **kwargs):  # record what the CLI asked for, generate nothing
+        seen.update(counts)
+        return []
+
+    monkeypatch.setattr(dataset, "generate_dataset", fake_generate)
+    assert main(["dataset", "generate", "--out", str(tmp_path / "d"),
+                 "--count", "spray_bottle=12"]) == 0
+    assert seen == {**dataset.default_counts(), "spray_bottle": 12}
 
 
 def _box_file(tmp_path, name="box.stl", scale=1.0):
