@@ -615,10 +615,14 @@ def diffuse(
     m = np.maximum(np.asarray(area, dtype=np.float64), 1e-300)
     system = sp.diags(m + tau * deg) + tau * lap
     rhs = m * v
-    # SPD and diagonally dominant: Jacobi-preconditioned CG converges in tens of steps
+    # SPD and diagonally dominant: Jacobi-preconditioned CG. A smoothing needs no
+    # tight solve; slivers make the system stiff, so the iteration count is capped
+    # and the last iterate (a smoothed field already) is used if the cap is hit.
     precond = sp.diags(1.0 / (m + tau * deg))
-    sol, info = spla.cg(system, rhs, x0=v, rtol=1e-6, maxiter=3000, M=precond)
-    if info != 0:
-        log.warning("SDF diffusion: CG did not converge (info=%d); using a direct solve", info)
+    sol, info = spla.cg(system, rhs, x0=v, rtol=1e-4, maxiter=400, M=precond)
+    if info < 0:
+        log.warning("SDF diffusion: CG broke down (info=%d); using a direct solve", info)
         sol = spla.spsolve(system.tocsc(), rhs)
+    elif info > 0:
+        log.debug("SDF diffusion: CG stopped after %d iterations", info)
     return sol

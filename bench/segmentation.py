@@ -1,0 +1,90 @@
+"""Time the project's SDF segmentation against CGAL's (cgal-ref) on the same hammers.
+
+    python bench/segmentation.py [--faces 10000 50000] [--repeat 3]
+
+Builds cgal-ref with the shared build.sh, makes each hammer with the shared
+make_hammer.py, runs cgal_sdf_seg and both modes of ``segment_mesh`` on the
+same file and prints per-mesh times (best of ``--repeat``), the CGAL / project
+time ratio, the per-face Pearson r of the raw SDF and the Rand index of the
+segmentations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from planner import segmentation as seg  # noqa: E402
+
+
+def shared() -> Path:
+    env = os.environ.get("PARTGRASP_SHARED")
+    return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared"
+
+
+def main() -> None:
+    from sklearn.metrics import rand_score
+
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--faces", type=int, nargs="+", default=[10000, 50000])
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args()
+    ref = shared() / "tools" / "cgal-ref"
+    exe = subprocess.run(["sh", str(ref / "build.sh")], capture_output=True, text=True, check=True)
+    exe = exe.stdout.strip().splitlines()[-1]
+    with tempfile.TemporaryDirectory() as td:
+        for n in a.faces:
+            off = Path(td) / f"hammer{n}.off"
+            subprocess.run(
+                [sys.executable, str(ref / "make_hammer.py"), str(off), "--faces", str(n)],
+                check=True,
+                capture_output=True,
+            )
+            m = trimesh.load(off, process=False)
+            v, f = np.asarray(m.vertices), np.asarray(m.faces)
+            out = Path(td) / "cgal.json"
+            t_cgal = []
+            for _ in range(a.repeat):
+                t = time.perf_counter()
+                subprocess.run([exe, str(off), str(out)], check=True, capture_output=True)
+                t_cgal.append(time.perf_counter() - t)
+            r = json.loads(out.read_text())
+            cgal_in = min(t_cgal)  # wall time, as for ours
+            raw_ref = np.array([np.nan if x is None or x < 0 else x for x in r["sdf_raw"]])
+            print(
+                f"mesh {n} target faces: {len(f)} faces; cgal-ref wall {min(t_cgal):.3f} s "
+                f"(internal {cgal_in:.3f} s, sdf {r['meta']['time_s']['sdf']:.3f} s), "
+                f"{r['n_segments']} segments"
+            )
+            for cgal in (True, False):
+                p = seg.SegmentationParams(cgal_compatible=cgal)
+                best, s = None, None
+                for _ in range(a.repeat):
+                    t = time.perf_counter()
+                    s = seg.segment_mesh(v, f, p)
+                    dt = time.perf_counter() - t
+                    best = dt if best is None else min(best, dt)
+                ok = np.isfinite(raw_ref) & np.isfinite(s.sdf_raw)
+                pr = np.corrcoef(raw_ref[ok], s.sdf_raw[ok])[0, 1]
+                ri = rand_score(np.asarray(r["segment"]), s.segment)
+                stages = ", ".join(f"{k} {x:.3f}" for k, x in s.time_s.items() if k != "total")
+                print(
+                    f"  {'cgal-compatible' if cgal else 'default (weighted)':18s} "
+                    f"{best:.3f} s  ratio cgal/ours {cgal_in / best:5.1f}x  "
+                    f"raw-SDF r {pr:.4f}  Rand vs CGAL {ri:.3f}  segments {s.n_segments}  "
+                    f"[{stages}]"
+                )
+
+
+if __name__ == "__main__":
+    main()
