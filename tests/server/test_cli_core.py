@@ -181,3 +181,38 @@ def test_hands_list_shows_builtins(capsys, home):
     assert code == 0
     assert "panda" in out and "2 fingers" in out
     assert "barrett_bh8" in out and "3 fingers" in out
+
+
+def test_segment_mesh_file_writes_one_entry_per_input_face(capsys, tmp_path):
+    from planner import dataset
+
+    obj = dataset.generate_object("hammer", 0, 0, resolution=24)
+    mesh_path = tmp_path / "hammer.ply"
+    trimesh.Trimesh(obj.vertices, obj.faces, process=False).export(mesh_path)
+    out = tmp_path / "seg.json"
+    code, stdout, _ = run(capsys, "segment", str(mesh_path), "--json", str(out))
+    assert code == 0, stdout
+    result = json.loads(out.read_text())
+    n = len(obj.faces)
+    assert result["faces"] == n
+    for key in ("sdf", "sdf_normalized", "segment"):
+        assert len(result[key]) == n
+    assert result["n_segments"] == len(set(result["segment"])) >= 2
+    assert min(result["sdf_normalized"]) >= 0 and max(result["sdf_normalized"]) <= 1
+    # the handle is a few centimetres thick: metric SDF, not normalised
+    sdf = np.array(result["sdf"])
+    handle = obj.face_part == obj.part_names.index("handle")
+    assert 0.01 < np.median(sdf[handle]) < 0.06
+    assert isinstance(result["time_s"], dict)
+
+
+@pytest.mark.parametrize(
+    "option, value, message",
+    [("--clusters", "0", "--clusters"), ("--smoothing", "-1", "--smoothing"),
+     ("--rays", "0", "--rays"), ("--cone-angle", "200", "--cone-angle")],
+)
+def test_segment_rejects_bad_parameters(capsys, tmp_path, option, value, message):
+    code, _, err = run(capsys, "segment", str(_box_file(tmp_path)), "--json",
+                       str(tmp_path / "o.json"), option, value)
+    assert code == 2 and message in err
+    assert not (tmp_path / "o.json").exists()
