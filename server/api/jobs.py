@@ -1,0 +1,61 @@
+"""Jobs: start a template build or an evaluation, read its progress, cancel it.
+
+The work runs in :mod:`server.jobs` (its own worker processes on the same
+store file); this router only starts, reads and cancels jobs.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Path, Query
+
+from server.api.deps import AUTH_RESPONSES, Robot, StoreDep, Tutor, Unavailable
+from server.api.models import ErrorOut, JobIn, JobOut, job_out
+
+router = APIRouter(prefix="/jobs", tags=["jobs"], responses=AUTH_RESPONSES)
+
+JobId = Annotated[int, Path(ge=1, le=2**62, description="job id")]
+_NOT_FOUND = {404: {"model": ErrorOut}}
+JobStatus = Literal["queued", "running", "done", "failed", "cancelled"]  # db.rows.JOB_STATUSES
+
+
+def _runner():
+    try:
+        from server import jobs
+    except ImportError as exc:
+        raise Unavailable(f"the job runner (server.jobs) is not available: {exc}") from None
+    return jobs
+
+
+@router.post("", response_model=JobOut, status_code=202,
+             responses={422: {"model": ErrorOut}, 503: {"model": ErrorOut}})
+def start_job(body: JobIn, store: StoreDep, _: Tutor) -> JobOut:
+    """Start a ``templates_build`` or ``evaluate`` job; poll ``GET /jobs/{id}`` for progress."""
+    job_id = _runner().start_job(store.path, body.kind, dict(body.params))
+    return job_out(store.get_job(job_id))
+
+
+@router.get("", response_model=list[JobOut])
+def list_jobs(
+    store: StoreDep, _: Robot,
+    status: JobStatus | None = None,
+    kind: Annotated[str | None, Query(max_length=64)] = None,
+) -> list[JobOut]:
+    """Jobs by id, optionally of one status and/or kind."""
+    return [job_out(j) for j in store.list_jobs(status, kind=kind)]
+
+
+@router.get("/{job_id}", response_model=JobOut, responses=_NOT_FOUND)
+def get_job(job_id: JobId, store: StoreDep, _: Robot) -> JobOut:
+    """A job's status and progress (``progress_done`` of ``progress_total``)."""
+    return job_out(store.get_job(job_id))
+
+
+@router.post("/{job_id}/cancel", response_model=JobOut, status_code=202,
+             responses={**_NOT_FOUND, 503: {"model": ErrorOut}})
+def cancel_job(job_id: JobId, store: StoreDep, _: Tutor) -> JobOut:
+    """Ask a job to stop: a queued one is cancelled at once, a running one soon after."""
+    store.get_job(job_id)  # 404 before touching the runner
+    _runner().cancel_job(store.path, job_id)
+    return job_out(store.get_job(job_id))

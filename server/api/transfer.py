@@ -1,0 +1,212 @@
+"""Transfer: ranked grasps for a perceived object, in the robot's frame.
+
+For each wanted part found on the object, the part frame ``T_object_part``
+comes from the perceived geometry (a mesh is segmented and its segments
+mapped to the category's parts; a primitive gives its centre), and every
+template of that part gives the TCP pose
+
+    ``T_robot_tcp = T_robot_object @ T_object_part @ T_part_tcp``.
+
+Grasps of all parts are ranked by the templates' transferability T.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter, File, Form, UploadFile
+from fastapi.exceptions import RequestValidationError
+from pydantic import ValidationError
+
+from db import NotFound
+from server.api.deps import (
+    AUTH_RESPONSES,
+    PayloadTooLarge,
+    Robot,
+    SettingsDep,
+    StoreDep,
+    Unavailable,
+)
+from server.api.models import (
+    ErrorOut,
+    MeshFormat,
+    MeshObject,
+    PrimitivesObject,
+    TransferGrasp,
+    TransferPart,
+    TransferRequest,
+    TransferResponse,
+    Units,
+    pose_out,
+)
+from server.api.templates import allowed_parts, category_or_422
+
+router = APIRouter(prefix="/transfer", tags=["transfer"], responses=AUTH_RESPONSES)
+
+_RESPONSES = {413: {"model": ErrorOut}, 422: {"model": ErrorOut}}
+
+
+def mesh_part_frames(vertices: np.ndarray, faces: np.ndarray, category: str,
+                     wanted: list[str]) -> dict[str, tuple[np.ndarray, int]]:
+    """Segment a mesh, map its segments to parts, and return each found part's frame.
+
+    vertices : (V, 3) float metres, faces : (F, 3) int, object frame.
+    Returns ``{part: (T_object_part (4, 4) float64, number of faces)}`` for the
+    parts of ``wanted`` that the mapping found.
+    """
+    from planner.grasp_planner import part_frame
+    from planner.segmentation import SegmentationParams, segment_mesh
+
+    try:
+        from planner.part_mapping import map_segments_to_parts
+    except ImportError as exc:
+        raise Unavailable(f"mesh transfer needs planner.part_mapping: {exc}") from None
+
+    seg = segment_mesh(vertices, faces, SegmentationParams())
+    mapping = map_segments_to_parts(vertices, faces, seg, category)
+    out = {}
+    for part in wanted:
+        segs = [s for s, p in mapping.items() if p == part]
+        idx = np.flatnonzero(np.isin(seg.segment, segs))
+        if idx.size:
+            out[part] = (part_frame(vertices, faces, idx), int(idx.size))
+    return out
+
+
+def primitive_part_frames(obj: PrimitivesObject, category, wanted: list[str]):
+    """Part frames of fitted primitives: the centre, with the object's canonical axes."""
+    names = [p.part for p in obj.parts]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise ValueError(f"object.parts names part {sorted(dup)[0]!r} twice; fit one primitive "
+                         "per part")
+    unknown = [n for n in names if n not in category.part_names]
+    if unknown:
+        raise ValueError(f"{category.name!r} has no part {unknown[0]!r} (parts: "
+                         f"{', '.join(category.part_names)})")
+    out = {}
+    for prim in obj.parts:
+        if prim.part in wanted:
+            T = np.eye(4)
+            T[:3, 3] = prim.centre.array()
+            out[prim.part] = (T, None)
+    return out
+
+
+def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None = None,
+                 ) -> TransferResponse:
+    """Answer a transfer request; ``mesh_bytes`` overrides a mesh object's base64 data."""
+    from server import pipeline
+
+    cat = category_or_422(store, req.category)
+    try:
+        hand = pipeline.load_hand(store, req.hand)
+    except NotFound:
+        known = ", ".join(h.name for h in store.list_hands())
+        raise ValueError(f"unknown hand {req.hand!r} (known: {known})") from None
+    allowed, excluded = allowed_parts(cat, req.task)
+    wanted = list(cat.part_names) if req.parts is None else list(dict.fromkeys(req.parts))
+    unknown = [p for p in wanted if p not in cat.part_names]
+    if unknown:
+        raise ValueError(f"{cat.name!r} has no part {unknown[0]!r} (parts: "
+                         f"{', '.join(cat.part_names)})")
+    wanted = [p for p in wanted if p in allowed]
+    T_robot_object = req.pose.matrix()
+
+    if isinstance(req.object, MeshObject):
+        from planner import mesh_io
+
+        data = req.object.data() if mesh_bytes is None else mesh_bytes
+        if len(data) > settings.max_upload_bytes:
+            raise PayloadTooLarge(f"mesh larger than {settings.max_upload_bytes} bytes")
+        limits = mesh_io.ImportLimits(max_faces=settings.max_transfer_faces,
+                                      max_file_bytes=settings.max_upload_bytes)
+        mesh = mesh_io.load_mesh_bytes(data, req.object.format, units=req.object.units,
+                                       limits=limits, name="object")
+        frames = mesh_part_frames(mesh.vertices, mesh.faces, cat.name, wanted) if wanted else {}
+        source = "segmentation"
+    else:
+        frames = primitive_part_frames(req.object, cat, wanted)
+        source = "primitive"
+
+    per_part = [
+        store.query_templates(category=cat.name, part=part, task=req.task, hand=hand.name,
+                              limit=req.max_grasps)
+        for part in frames
+    ]
+    rows = list(heapq.merge(*per_part, key=lambda r: (-r.transferability, r.id)))
+    rows = rows[:req.max_grasps]
+    grasps = []
+    if rows:
+        T_object_part = np.stack([frames[r.part_name][0] for r in rows])
+        T_part_tcp = np.stack([r.T_part_tcp for r in rows])
+        T_robot_tcp = T_robot_object @ T_object_part @ T_part_tcp  # (N, 4, 4)
+        joint_names = list(hand.joint_names)
+        joints_of: dict[int, np.ndarray | None] = {}
+        for rank, (r, T) in enumerate(zip(rows, T_robot_tcp, strict=True), start=1):
+            q = _source_joints(store, r.source_grasp_id, joints_of, len(joint_names))
+            grasps.append(TransferGrasp(
+                rank=rank, template_id=r.id, part=r.part_name,
+                transferability=float(r.transferability), pose=pose_out(T),
+                joints=(q if q is not None else hand.preshape).tolist(),
+                joint_names=joint_names,
+                joints_source="template_grasp" if q is not None else "preshape",
+            ))
+    parts = [TransferPart(part=p, source=source, pose=pose_out(T_robot_object @ T), n_faces=n)
+             for p, (T, n) in frames.items()]
+    return TransferResponse(
+        category=cat.name, hand=hand.name, task=req.task, grasps=grasps, parts=parts,
+        unmatched_parts=[p for p in wanted if p not in frames], excluded_parts=excluded,
+    )
+
+
+def _source_joints(store, grasp_id: int | None, cache: dict, n_joints: int) -> np.ndarray | None:
+    """Closed-hand joints of the grasp a template was planned from (None if unknown)."""
+    if grasp_id is None:
+        return None
+    if grasp_id not in cache:
+        try:
+            q = np.asarray(store.get_grasp(grasp_id).joints, dtype=np.float64)
+        except NotFound:
+            q = None
+        cache[grasp_id] = q if q is not None and q.shape == (n_joints,) else None
+    return cache[grasp_id]
+
+
+@router.post("", response_model=TransferResponse, responses=_RESPONSES)
+def transfer(req: TransferRequest, store: StoreDep, settings: SettingsDep,
+             _: Robot) -> TransferResponse:
+    """Ranked grasps (T descending) for a perceived object given as a mesh or primitives."""
+    return run_transfer(store, settings, req)
+
+
+@router.post("/upload", response_model=TransferResponse, responses=_RESPONSES)
+def transfer_upload(
+    store: StoreDep,
+    settings: SettingsDep,
+    _: Robot,
+    file: Annotated[UploadFile, File(description="the perceived mesh, object frame")],
+    request: Annotated[str, Form(
+        max_length=100_000,
+        description="JSON of the transfer request without 'object' (category, hand, task, "
+                    "pose, parts, max_grasps)")],
+    format: Annotated[MeshFormat, Form()] = "ply",
+    units: Annotated[Units, Form()] = "m",
+) -> TransferResponse:
+    """As ``POST /transfer`` with the mesh as a multipart file upload."""
+    try:
+        meta = json.loads(request)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"request is not valid JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise ValueError("request must be a JSON object")
+    meta["object"] = {"kind": "mesh", "format": format, "units": units, "data_base64": "AAAA"}
+    try:
+        req = TransferRequest.model_validate(meta)
+    except ValidationError as exc:
+        raise RequestValidationError(exc.errors(include_url=False)) from None
+    data = file.file.read(settings.max_upload_bytes + 1)
+    return run_transfer(store, settings, req, mesh_bytes=data)

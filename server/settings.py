@@ -1,0 +1,69 @@
+"""Settings of the REST server, read from the environment (prefix ``PARTGRASP_``).
+
+One pydantic-settings class; build it where the process starts
+(``Settings()`` reads the environment, keyword arguments override) and pass it
+to :func:`server.app.create_app` and :func:`server.serve.serve`. Nothing reads
+the environment at import time.
+
+=============================  =================================  ==========================
+variable                       meaning                            default
+=============================  =================================  ==========================
+``PARTGRASP_HOME``             data folder holding the store      ``~/.local/share/partgrasp``
+``PARTGRASP_HOST``             interface the servers bind         ``127.0.0.1``
+``PARTGRASP_API_PORT``         REST API port (0 = any free one)   ``8000``
+``PARTGRASP_UI_PORT``          labelling UI (viser) port          ``8080``
+``PARTGRASP_MAX_UPLOAD_BYTES`` largest request body accepted      ``33554432`` (32 MiB)
+``PARTGRASP_MAX_FACES``        largest uploaded mesh, faces       ``200000``
+``PARTGRASP_MAX_TRANSFER_FACES`` largest mesh segmented per       ``50000``
+                               transfer request
+``PARTGRASP_REPORTS_DIR``      evaluation reports served at       ``<home>/reports``
+                               ``/reports/``
+``PARTGRASP_AUTH``             require API keys (``false`` only   ``true``
+                               for local experiments)
+=============================  =================================  ==========================
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Configuration of the REST API and of ``partgrasp serve``; see the module docstring."""
+
+    model_config = SettingsConfigDict(env_prefix="PARTGRASP_", extra="ignore", frozen=True)
+
+    home: Path | None = Field(
+        default=None,
+        description="data folder with partgrasp.sqlite (None: $PARTGRASP_HOME, else "
+        "~/.local/share/partgrasp)",
+    )
+    host: str = Field(default="127.0.0.1", description="interface the servers bind")
+    api_port: int = Field(default=8000, ge=0, le=65535, description="REST API port")
+    ui_port: int = Field(default=8080, ge=0, le=65535, description="labelling UI port")
+    max_upload_bytes: int = Field(
+        default=32 * 2**20, ge=1024, description="largest request body accepted (413 above)"
+    )
+    max_faces: int = Field(default=200_000, ge=4, description="largest uploaded mesh, in faces")
+    max_transfer_faces: int = Field(
+        default=50_000, ge=4, description="largest mesh a transfer request may segment"
+    )
+    reports_dir: Path | None = Field(
+        default=None, description="folder served at /reports/ (None: <home>/reports)"
+    )
+    auth: bool = Field(default=True, description="require API keys (X-API-Key header)")
+
+    def resolved_home(self) -> Path:
+        """The data folder: ``home`` if set, else the store's default (``$PARTGRASP_HOME``)."""
+        from db.store import default_home
+
+        return Path(self.home).expanduser() if self.home is not None else default_home()
+
+    def resolved_reports_dir(self) -> Path:
+        """Folder of the evaluation reports served at ``/reports/``."""
+        if self.reports_dir is not None:
+            return Path(self.reports_dir).expanduser()
+        return self.resolved_home() / "reports"
