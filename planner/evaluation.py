@@ -1,0 +1,316 @@
+"""Leave-one-out evaluation of grasp transfer (paper, section IV-A, Fig. 6 and Fig. 7).
+
+Every object of a category is left out once; templates are built from the
+others and applied to it. Shared work makes this affordable without changing
+what each fold sees:
+
+1. *Pool* (:func:`pool_unit`): on every instance ``j`` of a part,
+   ``grasps_per_instance`` grasps are planned and each is transferred to every
+   other instance, giving the outcome matrix ``(G, m)``. Fold ``o``'s templates
+   are the pool grasps planned on instances other than ``o``; their T is
+   computed from their transfers to the instances other than their source and
+   ``o``, and their observed success is their transfer to ``o``. Transfers do
+   not depend on the fold, so every fold reads the same matrix.
+2. *Optimisation* (:func:`optimise_part_unit`): in each fold the top
+   ``top_fraction`` of the templates by T are optimised with Subplex
+   (:mod:`planner.templates`), the objective being T over up to
+   ``opt_instances`` instances other than the source and ``o`` (a seeded
+   choice per grasp, so folds that do not touch that choice share one run);
+   the optimised pose is then applied to ``o``.
+3. *Summary* (:func:`summarise`): per category and part, the success rate over
+   all templates, over the 5 % best by T, and over the 5 % best optimised
+   (Fig. 6); the success rate of the top p % by T (Fig. 7); and Spearman's rank
+   correlation between T and observed success.
+
+The units take and return plain arrays / JSON-able dicts so that jobs can run
+them in worker processes and checkpoint their results.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.hands import HandDescriptor, get_hand
+from planner.templates import OptimiserSettings, TransferEvaluator, optimise_candidate
+from planner.transfer import (
+    PartInstance,
+    SimCache,
+    TransferOutcomes,
+    transfer_measures,
+    transfer_outcomes,
+)
+from planner.transferability import transferability
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """Sizes of the leave-one-out evaluation."""
+
+    grasps_per_instance: int = 2
+    """Pool grasps planned on each instance of a part."""
+    max_candidates: int = 60
+    """Planner candidates per instance before giving up."""
+    top_fraction: float = 0.05
+    """Fraction of templates (by T) reported as "best" and optimised; at least one."""
+    percentages: tuple[int, ...] = (5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100)
+    """Top percentages of the Fig. 7 curve."""
+    opt_instances: int = 6
+    """Instances in the optimisation objective (all of them when fewer)."""
+    optimiser: OptimiserSettings = field(default_factory=lambda: OptimiserSettings(maxeval=16))
+    """Subplex settings used in the folds."""
+
+    def to_json_dict(self) -> dict:
+        return {"grasps_per_instance": self.grasps_per_instance,
+                "max_candidates": self.max_candidates, "top_fraction": self.top_fraction,
+                "percentages": list(self.percentages), "opt_instances": self.opt_instances,
+                "optimiser": {"bound": self.optimiser.bound,
+                              "initial_step": self.optimiser.initial_step,
+                              "maxeval": self.optimiser.maxeval, "xtol": self.optimiser.xtol}}
+
+
+def n_top(n: int, fraction: float) -> int:
+    """How many of ``n`` templates the top ``fraction`` holds (ceil, at least 1 if n > 0)."""
+    return 0 if n == 0 else max(1, min(n, math.ceil(fraction * n - 1e-9)))
+
+
+# -- 1. pool ------------------------------------------------------------------------------
+
+
+def pool_unit(instances: Sequence[PartInstance], source: int, hand: HandDescriptor | str, *,
+              seed: int, settings: EvalSettings = EvalSettings(),
+              sims: SimCache | None = None) -> dict:
+    """Plan the pool grasps on ``instances[source]`` and transfer them to the others.
+
+    Returns a JSON-able dict: ``source``, ``T`` (G, 4, 4) lists, ``epsilon`` (G,)
+    planned epsilon and ``outcomes`` (:meth:`TransferOutcomes.to_json_dict`, (G, m)).
+    """
+    from planner.grasp_planner import plan_grasps
+
+    hand = get_hand(hand) if isinstance(hand, str) else hand
+    inst = instances[source]
+    plan_seed = int(np.random.default_rng([seed, source]).integers(2**31))
+    res = plan_grasps(inst.vertices, inst.faces, inst.part_faces, inst.sdf, hand,
+                      n_grasps=settings.grasps_per_instance, seed=plan_seed,
+                      max_candidates=settings.max_candidates)
+    T = np.array([g.T_part_tcp for g in res.grasps], dtype=np.float64).reshape(-1, 4, 4)
+    attempt = np.arange(len(instances)) != source
+    out = transfer_outcomes(T, instances, hand, attempt=attempt, sims=sims)
+    return {"source": int(source), "T": T.tolist(),
+            "epsilon": [float(g.epsilon) for g in res.grasps], "outcomes": out.to_json_dict()}
+
+
+@dataclass(frozen=True, eq=False)
+class Pool:
+    """The pool grasps of one part and their transfer outcomes.
+
+    Attributes:
+        T: (G, 4, 4) float64 ``T_part_tcp``.
+        source: (G,) int64 instance each was planned on.
+        outcomes: (G, m) transfer outcomes (the source column not attempted).
+    """
+
+    T: np.ndarray
+    source: np.ndarray
+    outcomes: TransferOutcomes
+
+
+def assemble_pool(units: Sequence[dict], m: int) -> Pool:
+    """Stack :func:`pool_unit` results (any order) into a :class:`Pool`, by source."""
+    T, src, att, col, fc, eps = [], [], [], [], [], []
+    for u in sorted(units, key=lambda u: u["source"]):
+        g = len(u["T"])
+        if g == 0:
+            continue
+        o = TransferOutcomes.from_json_dict(u["outcomes"])
+        T.append(np.asarray(u["T"], dtype=np.float64).reshape(g, 4, 4))
+        src.append(np.full(g, u["source"], dtype=np.int64))
+        att.append(o.attempted)
+        col.append(o.collision)
+        fc.append(o.force_closure)
+        eps.append(o.epsilon)
+    if not T:
+        z = np.zeros((0, m), dtype=bool)
+        return Pool(np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64),
+                    TransferOutcomes(z, z, z, np.zeros((0, m))))
+    return Pool(np.concatenate(T), np.concatenate(src),
+                TransferOutcomes(np.concatenate(att), np.concatenate(col), np.concatenate(fc),
+                                 np.concatenate(eps)))
+
+
+def pool_weight_data(pool: Pool) -> tuple[np.ndarray, np.ndarray]:
+    """``(q (G, 3), sc (G,))`` of the pool grasps over all their transfers (weights fit data)."""
+    m = transfer_measures(pool.outcomes)
+    keep = m.n > 0
+    return m.q[keep], m.sc[keep]
+
+
+# -- folds --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Fold:
+    """One left-out object ``o`` of one part.
+
+    Attributes:
+        left_out: index of the left-out instance.
+        templates: (n,) int64 pool indices of the fold's templates, best T first.
+        T: (n,) float64 their T (computed without ``o``).
+        success: (n,) bool their transfer to ``o`` succeeded.
+    """
+
+    left_out: int
+    templates: np.ndarray
+    T: np.ndarray
+    success: np.ndarray
+
+
+def folds(pool: Pool, m: int, w: np.ndarray) -> list[Fold]:
+    """The m folds of a part: templates ranked by T without the left-out object."""
+    out = []
+    for o in range(m):
+        g = np.flatnonzero(pool.source != o)
+        mask = np.ones(m, dtype=bool)
+        mask[o] = False
+        meas = transfer_measures(
+            TransferOutcomes(pool.outcomes.attempted[g], pool.outcomes.collision[g],
+                             pool.outcomes.force_closure[g], pool.outcomes.epsilon[g]), mask)
+        T = transferability(meas.q, w) if len(g) else np.zeros(0)
+        order = np.lexsort((g, -T))  # T descending, then pool index
+        out.append(Fold(o, g[order], T[order], pool.outcomes.success[g[order], o]))
+    return out
+
+
+def _objective_instances(g: int, source: int, left_out: int, m: int, n: int,
+                         seed: int) -> list[int]:
+    perm = np.random.default_rng([seed, 7919, g]).permutation(m)
+    return [int(k) for k in perm if k != source and k != left_out][:n]
+
+
+def optimise_part_unit(instances: Sequence[PartInstance], hand: HandDescriptor | str,
+                       pool_T: np.ndarray, pool_source: np.ndarray,
+                       tops: Sequence[Sequence[int]], w: np.ndarray, *, seed: int,
+                       settings: EvalSettings = EvalSettings(),
+                       sims: SimCache | None = None) -> dict:
+    """Optimise each fold's top templates and apply them to the left-out object.
+
+    Args:
+        instances: the part's m instances.
+        hand: the hand.
+        pool_T: (G, 4, 4) pool poses; pool_source: (G,) their source instances.
+        tops: per fold ``o`` (in order 0..m-1), the pool indices to optimise.
+        w: (3,) weights.
+        seed: seed of the objective's instance choice.
+        settings: evaluation settings.
+
+    Returns:
+        JSON-able ``{"success": [[bool per top template] per fold], "T_initial": ...,
+        "T_optimised": ..., "offsets": ..., "runs": distinct Subplex runs, "transfers": n}``.
+    """
+    hand = get_hand(hand) if isinstance(hand, str) else hand
+    m = len(instances)
+    w = np.asarray(w, dtype=np.float64)
+    ev = TransferEvaluator(instances, hand, sims=sims)
+    runs: dict[tuple[int, tuple[int, ...]], object] = {}
+    res = {"success": [], "T_initial": [], "T_optimised": [], "offsets": []}
+    for o, top in enumerate(tops):
+        succ, t0, t1, off = [], [], [], []
+        for g in top:
+            g = int(g)
+            S = tuple(_objective_instances(g, int(pool_source[g]), o, m,
+                                           settings.opt_instances, seed))
+            r = runs.get((g, S))
+            if r is None:
+                r = optimise_candidate(ev, pool_T[g], S, w, settings=settings.optimiser)
+                runs[(g, S)] = r
+            meas = ev.measures(r.T_part_tcp, [o])
+            succ.append(bool(meas.sc[0] > 0.5))
+            t0.append(r.value_initial)
+            t1.append(r.value)
+            off.append((r.T_part_tcp[:3, 3] - pool_T[g][:3, 3]).tolist())
+        res["success"].append(succ)
+        res["T_initial"].append(t0)
+        res["T_optimised"].append(t1)
+        res["offsets"].append(off)
+    res["runs"] = len(runs)
+    res["transfers"] = ev.transfers
+    if sims is None:
+        ev.close()
+    return res
+
+
+# -- 3. summary ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class PartEvaluation:
+    """Everything the summary needs of one category part."""
+
+    category: str
+    part: str
+    m: int
+    folds: list[Fold]
+    optimised_success: list[list[bool]]
+
+
+def _spearman(T: np.ndarray, s: np.ndarray) -> float | None:
+    from scipy.stats import spearmanr
+
+    if len(T) < 3 or np.ptp(T) == 0 or np.ptp(s.astype(float)) == 0:
+        return None
+    return float(spearmanr(T, s.astype(float)).statistic)
+
+
+def _curve(fs: Sequence[Fold], percentages: Sequence[int]) -> list[float | None]:
+    out = []
+    for p in percentages:
+        rates = [f.success[: n_top(len(f.success), p / 100.0)].mean()
+                 for f in fs if len(f.success)]
+        out.append(float(np.mean(rates)) if rates else None)
+    return out
+
+
+def _group(parts: Sequence[PartEvaluation], settings: EvalSettings) -> dict:
+    fs = [f for p in parts for f in p.folds if len(f.success)]
+    if not fs:
+        return {"folds": 0}
+    all_rate = float(np.mean([f.success.mean() for f in fs]))
+    top = float(np.mean([f.success[: n_top(len(f.success), settings.top_fraction)].mean()
+                         for f in fs]))
+    opt = [np.mean(s) for p in parts for s in p.optimised_success if len(s)]
+    T = np.concatenate([f.T for f in fs])
+    s = np.concatenate([f.success for f in fs])
+    return {
+        "folds": len(fs),
+        "templates_per_fold": float(np.mean([len(f.success) for f in fs])),
+        "success_all": all_rate,
+        "success_top5": top,
+        "success_top5_optimised": float(np.mean(opt)) if opt else None,
+        "curve": _curve(fs, settings.percentages),
+        "spearman_T_success": _spearman(T, s),
+        "pairs": int(len(s)),
+    }
+
+
+def summarise(parts: Sequence[PartEvaluation], settings: EvalSettings = EvalSettings()) -> dict:
+    """Fig. 6 / Fig. 7 numbers per part, per category and over the whole data set.
+
+    Rates are means over folds of the per-fold success rate on the left-out
+    object. Returns a JSON-able dict with ``parts`` (list), ``categories`` and
+    ``overall`` (each as produced for a group of parts) and ``percentages``.
+    """
+    out = {"percentages": list(settings.percentages), "parts": [], "categories": {}}
+    for p in parts:
+        out["parts"].append({"category": p.category, "part": p.part, "instances": p.m,
+                             **_group([p], settings)})
+    for cat in sorted({p.category for p in parts}):
+        group = [p for p in parts if p.category == cat]
+        out["categories"][cat] = {"instances": group[0].m, **_group(group, settings)}
+    out["overall"] = _group(parts, settings)
+    return out
