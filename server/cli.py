@@ -337,10 +337,77 @@ def cmd_demo(args: argparse.Namespace) -> int:
     for name, row in summary.items():
         print(f"{name:<13} {row['objects']:>7} {row['segmented']:>9} {row['segments']:>8} "
               f"{row['parts']:>5} {row['grasps']:>6}")
+    if args.no_serve:
+        return 0
+    print("the REST API needs a key: partgrasp keys create --role robot (or tutor, admin)")
+    return cmd_serve(args)
+
+
+# -- serving and API keys -----------------------------------------------------
+
+
+def _server_settings(args: argparse.Namespace):
+    from server.settings import Settings
+
+    for flag, port in (("--api-port", args.api_port), ("--ui-port", args.ui_port)):
+        if not 0 <= port <= 65535:
+            raise UsageError(f"{flag} must be between 0 and 65535 (0 = any free port)")
+    overrides = {"host": args.host, "api_port": args.api_port, "ui_port": args.ui_port}
+    if args.home is not None:
+        overrides["home"] = Path(args.home)
+    return Settings(**overrides)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from server import serve
+
+    settings = _server_settings(args)
+    logging.getLogger("server.serve").setLevel(logging.INFO)  # the addresses, always
+    serve.serve(settings)
+    return 0
+
+
+def cmd_keys_create(args: argparse.Namespace) -> int:
+    from server import auth
+
+    with _open_store(args) as store:
+        key_id, key = auth.create_key(store, args.role, label=args.label)
+    print(key)
+    print(f"key {key_id} ({args.role}) made; it is shown only now, store it safely. "
+          "Send it in the X-API-Key header.", file=sys.stderr)
+    return 0
+
+
+def cmd_keys_list(args: argparse.Namespace) -> int:
+    import datetime
+
+    with _open_store(args) as store:
+        rows = store.list_api_keys()
+    if not rows:
+        print("no API keys (make one: partgrasp keys create --role robot)")
+        return 0
+    print(f"{'id':>4}  {'role':<6} {'created (UTC)':<19}  {'state':<8} label")
+    for r in rows:
+        when = datetime.datetime.fromtimestamp(r.created_at, datetime.UTC)
+        state = "revoked" if r.revoked else "active"
+        print(f"{r.id:>4}  {r.role:<6} {when:%Y-%m-%d %H:%M:%S}  {state:<8} {r.label}")
+    return 0
+
+
+def cmd_keys_revoke(args: argparse.Namespace) -> int:
+    with _open_store(args) as store:
+        store.revoke_api_key(args.id)
+    print(f"revoked key {args.id}")
     return 0
 
 
 # -- parser -------------------------------------------------------------------
+
+
+def _add_serve_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
+    p.add_argument("--api-port", type=int, default=8000, help="REST API port (default 8000)")
+    p.add_argument("--ui-port", type=int, default=8080, help="labelling UI port (default 8080)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -369,7 +436,39 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--hand", default="panda", help="hand to plan with (default: panda)")
     p.add_argument("--grasps", type=int, default=5, help="stable grasps per part (default 5)")
+    _add_serve_options(p)
+    p.add_argument("--no-serve", action="store_true",
+                   help="run the offline steps only, do not start the servers")
     p.set_defaults(func=cmd_demo)
+
+    # serve
+    p = sub.add_parser(
+        "serve", help="serve the REST API and the labelling UI",
+        description=(
+            "Start the REST API (uvicorn; docs at /docs) and the labelling UI (viser) in one "
+            "process, log their addresses, and stop cleanly on Ctrl-C. Settings also come from "
+            "PARTGRASP_* environment variables (see server/settings.py)."
+        ),
+    )
+    _add_serve_options(p)
+    p.set_defaults(func=cmd_serve)
+
+    # keys
+    p = sub.add_parser("keys", help="API keys for the REST API (robot, tutor, admin)")
+    ksub = p.add_subparsers(dest="keys_command", metavar="ACTION", required=True)
+    c = ksub.add_parser(
+        "create", help="make a key and print it once (only its hash is stored)",
+        description="robot: read and transfer; tutor: also label and start jobs; "
+                    "admin: also keys and deletes.")
+    c.add_argument("--role", required=True, choices=("robot", "tutor", "admin"))
+    c.add_argument("--label", default="", help="a note on who uses the key")
+    c.set_defaults(func=cmd_keys_create)
+    c = ksub.add_parser("list", help="the keys (ids, roles, labels; never the keys)")
+    c.set_defaults(func=cmd_keys_list)
+    c = ksub.add_parser("revoke", help="revoke a key by id")
+    c.add_argument("id", type=int, metavar="ID")
+    c.set_defaults(func=cmd_keys_revoke)
+
 
     # dataset
     p = sub.add_parser("dataset", help="generate the familiar-object data set")
