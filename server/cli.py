@@ -401,6 +401,161 @@ def cmd_keys_revoke(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- templates, evaluation, weights, jobs -------------------------------------------
+
+
+def _store_home(args: argparse.Namespace) -> Path:
+    from db.store import default_home
+
+    return Path(args.home).expanduser() if args.home else default_home()
+
+
+def _run_job_cli(args: argparse.Namespace, kind: str, params: dict, desc: str) -> dict | None:
+    """Record a job and run it with a progress bar (or in the background); its status."""
+    from server import jobs
+
+    home = _store_home(args)
+    if getattr(args, "background", False):
+        job_id = jobs.start_job(home, kind, params)
+        print(f"job {job_id} started in the background "
+              f"(follow: partgrasp jobs list; stop: partgrasp jobs cancel {job_id})")
+        return None
+    job_id = jobs.create_job(home, kind, params)
+    return _follow_job(args, job_id, desc)
+
+
+def _follow_job(args: argparse.Namespace, job_id: int, desc: str) -> dict:
+    from server import jobs
+
+    update, close = _progress_bar(0, f"{desc} (job {job_id})")
+    try:
+        status = jobs.run_job(_store_home(args), job_id, progress=update,
+                              settings=jobs.JobSettings(workers=args.workers))
+    except KeyboardInterrupt:
+        close()
+        print(f"interrupted; resume with: partgrasp jobs resume {job_id}", file=sys.stderr)
+        raise SystemExit(130) from None
+    finally:
+        close()
+    if status["status"] != "done":
+        print(f"job {job_id} {status['status']}" + (f": {status['error']}"
+                                                     if status["error"] else ""))
+    return status
+
+
+def cmd_templates_build(args: argparse.Namespace) -> int:
+    params = {"category": args.category, "hand": args.hand, "per_part": args.per_part,
+              "optimize": args.optimize, "seed": args.seed, "labels": args.labels}
+    status = _run_job_cli(args, "templates_build", params, f"templates {args.category}")
+    if status is None or status["status"] != "done":
+        return 0 if status is None else 1
+    r = status["result"]
+    w = ", ".join(f"{x:+.3f}" for x in r["weights"])
+    print(f"stored {r['templates']} templates of {args.category} with {args.hand} "
+          f"(weights w = [{w}], optimised: {r['optimised']})")
+    for part, n in r["per_part"].items():
+        best = r["best_T"][part]
+        print(f"  {part:<14} {n:>4} templates from {r['instances'][part]} instances, best T "
+              + ("n/a" if best is None else f"{best:.3f}"))
+    return 0
+
+
+def cmd_templates_list(args: argparse.Namespace) -> int:
+    with _open_store(args) as store:
+        rows = store.query_templates(category=args.category, part=args.part, hand=args.hand,
+                                     task=args.task, limit=args.limit)
+    print(f"{'id':>6} {'part':<14} {'hand':<12} {'T':>7} {'sc':>5} {'q0':>5} {'q1':>7} "
+          f"{'q2':>5} opt")
+    for t in rows:
+        print(f"{t.id:>6} {t.part_name:<14} {t.hand:<12} {t.transferability:>7.3f} {t.sc:>5.2f} "
+              f"{t.q0:>5.2f} {t.q1:>7.4f} {t.q2:>5.2f} {'yes' if t.optimised else 'no'}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    params = {"category": args.category, "hand": args.hand, "seed": args.seed,
+              "labels": args.labels, "grasps_per_instance": args.grasps_per_instance}
+    status = _run_job_cli(args, "evaluate", params, f"evaluate {args.category}")
+    if status is None or status["status"] != "done":
+        return 0 if status is None else 1
+    s = status["result"]
+    if args.json:
+        _write_json(args.json, s)
+    if args.report:
+        from planner.report import write_report
+
+        page = write_report(s, args.report, title=f"Leave-one-out evaluation: {args.category}",
+                            info={"hand": s["hand"], "labels": s["labels"], "seed": s["seed"],
+                                  "weights": s["weights"]["w"], "settings": s["settings"]})
+        print(f"report: {page}")
+
+    def pct(x):
+        return "  n/a" if x is None else f"{100 * x:5.1f}"
+
+    print(f"{'category':<13} {'part':<13} {'inst':>4} {'all %':>6} {'top5 %':>6} "
+          f"{'opt5 %':>6} {'rho':>6}")
+    for p in s["parts"]:
+        rho = p.get("spearman_T_success")
+        print(f"{p['category']:<13} {p['part']:<13} {p['instances']:>4} "
+              f"{pct(p.get('success_all')):>6} {pct(p.get('success_top5')):>6} "
+              f"{pct(p.get('success_top5_optimised')):>6} "
+              f"{'n/a' if rho is None else f'{rho:.3f}':>6}")
+    o = s["overall"]
+    curve = "  ".join(f"{p}%:{pct(v).strip()}" for p, v in zip(s["percentages"], o["curve"],
+                                                                 strict=False))
+    print(f"top-p% curve (all): {curve}")
+    rho = o.get("spearman_T_success")
+    print(f"Spearman(T, success) overall: {'n/a' if rho is None else f'{rho:.3f}'}; "
+          f"weights {s['weights']['source']} w = {s['weights']['w']}")
+    return 0
+
+
+def cmd_weights_fit(args: argparse.Namespace) -> int:
+    params = {"category": args.category, "hand": args.hand, "seed": args.seed,
+              "labels": args.labels, "grasps_per_instance": args.grasps_per_instance}
+    status = _run_job_cli(args, "weights_fit", params, "weights fit")
+    if status is None or status["status"] != "done":
+        return 0 if status is None else 1
+    r = status["result"]
+    print(f"weights {r['weights_id']}: w = [{', '.join(f'{x:+.4f}' for x in r['w'])}] "
+          f"(intercept {r['intercept']:+.4f}), R^2 {r['r2']:.3f} on {r['n_samples']} grasps; "
+          f"corr(q_i, sc) = [{', '.join(f'{x:+.3f}' for x in r['correlations'])}]")
+    return 0
+
+
+def cmd_jobs_list(args: argparse.Namespace) -> int:
+    from server import jobs
+
+    print(f"{'id':>4} {'kind':<16} {'status':<10} {'progress':>10}  worker")
+    for j in jobs.list_jobs(_store_home(args)):
+        prog = f"{j['done']}/{j['total'] if j['total'] is not None else '?'}"
+        alive = " (gone: resume it)" if j["status"] == "running" and not j["alive"] else ""
+        print(f"{j['id']:>4} {j['kind']:<16} {j['status']:<10} {prog:>10}  "
+              f"{j['worker'] or ''}{alive}")
+    return 0
+
+
+def cmd_jobs_cancel(args: argparse.Namespace) -> int:
+    from server import jobs
+
+    s = jobs.cancel_job(_store_home(args), args.id)
+    print(f"job {s['id']}: {s['status']}" + (" (cancel requested)" if s["status"] == "running"
+                                            else ""))
+    return 0
+
+
+def cmd_jobs_resume(args: argparse.Namespace) -> int:
+    from server import jobs
+
+    if args.background:
+        jobs.spawn(_store_home(args), args.id)
+        print(f"job {args.id} resumed in the background")
+        return 0
+    s = _follow_job(args, args.id, "resume")
+    print(f"job {s['id']}: {s['status']}")
+    return 0 if s["status"] == "done" else 1
+
+
 # -- parser -------------------------------------------------------------------
 
 
@@ -468,7 +623,6 @@ def build_parser() -> argparse.ArgumentParser:
     c = ksub.add_parser("revoke", help="revoke a key by id")
     c.add_argument("id", type=int, metavar="ID")
     c.set_defaults(func=cmd_keys_revoke)
-
 
     # dataset
     p = sub.add_parser("dataset", help="generate the familiar-object data set")
@@ -594,6 +748,90 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mu", type=float, default=None, help="friction coefficient")
     p.add_argument("--edges", type=int, default=None, help="friction cone edges (default 8)")
     p.set_defaults(func=cmd_quality)
+
+    # templates / evaluate / weights / jobs
+    def job_options(q: argparse.ArgumentParser, *, labels: bool = True) -> None:
+        q.add_argument("--hand", default="panda", help="hand (default: panda)")
+        q.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+        if labels:
+            q.add_argument("--labels", choices=("ground-truth", "stored"),
+                           default="ground-truth",
+                           help="part labels: the generated objects' ground truth (the "
+                                "paper's tutor-corrected parts) or the stored segmentation's "
+                                "(default: ground-truth)")
+        q.add_argument("--workers", type=int, default=2,
+                       help="worker processes (default 2; 0 = run in this process)")
+        q.add_argument("--background", action="store_true",
+                       help="start the job in the background and return its id")
+
+    p = sub.add_parser("templates", help="build and list category template grasps")
+    tsub = p.add_subparsers(dest="templates_command", metavar="ACTION", required=True)
+    c = tsub.add_parser(
+        "build", help="plan, transfer, optimise and store templates for every part of a category",
+        description=(
+            "For every part of the category: plan grasps on random instances, transfer each "
+            "to the other instances, score it by the transferability T and (with --optimize) "
+            "move its translation with Subplex to raise T; store the templates. Runs as a "
+            "resumable job."),
+    )
+    c.add_argument("--category", required=True)
+    c.add_argument("--per-part", type=int, default=10, help="template candidates per part "
+                   "(default 10)")
+    c.add_argument("--optimize", action="store_true", help="Subplex on the translation")
+    job_options(c)
+    c.set_defaults(func=cmd_templates_build)
+    c = tsub.add_parser("list", help="stored templates of a category, best T first")
+    c.add_argument("--category", required=True)
+    c.add_argument("--part", default=None)
+    c.add_argument("--hand", default=None)
+    c.add_argument("--task", default=None)
+    c.add_argument("--limit", type=int, default=20)
+    c.set_defaults(func=cmd_templates_list)
+
+    p = sub.add_parser(
+        "evaluate", help="leave-one-out evaluation of grasp transfer (paper Fig. 6 and 7)",
+        description=(
+            "Each object is left out once, templates are built from the others and applied "
+            "to it. Reports per category and part the success rate over all templates, over "
+            "the 5%% best by T, and over the 5%% best after Subplex; the success rate of the "
+            "top p%% by T; and Spearman's rank correlation between T and success."),
+    )
+    p.add_argument("--category", required=True, help="a category name or 'all'")
+    p.add_argument("--json", metavar="OUT", default=None, help="write the numbers as JSON")
+    p.add_argument("--report", metavar="DIR", default=None,
+                   help="write PNG plots and an HTML page into DIR")
+    p.add_argument("--grasps-per-instance", type=int, default=2,
+                   help="grasps planned on every instance (default 2)")
+    job_options(p)
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("weights", help="the transferability weights of eq. (3)")
+    wsub = p.add_subparsers(dest="weights_command", metavar="ACTION", required=True)
+    c = wsub.add_parser(
+        "fit", help="recompute the weights by a correlation analysis over the data set",
+        description=(
+            "Plan grasps on every instance of every part, transfer them to the part's other "
+            "instances and fit sc ~ w0 q0 + w1 q1 + w2 q2 by least squares; store the weights "
+            "with their data and R^2."),
+    )
+    c.add_argument("--category", default="all", help="a category, or 'all' (default)")
+    c.add_argument("--grasps-per-instance", type=int, default=2)
+    job_options(c)
+    c.set_defaults(func=cmd_weights_fit)
+
+    p = sub.add_parser("jobs", help="list, cancel or resume background jobs")
+    jsub = p.add_subparsers(dest="jobs_command", metavar="ACTION", required=True)
+    c = jsub.add_parser("list", help="jobs with status and progress")
+    c.set_defaults(func=cmd_jobs_list)
+    c = jsub.add_parser("cancel", help="ask a job to stop")
+    c.add_argument("id", type=int)
+    c.set_defaults(func=cmd_jobs_cancel)
+    c = jsub.add_parser("resume", help="resume a job whose process died (checkpointed units "
+                        "are kept)")
+    c.add_argument("id", type=int)
+    c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--background", action="store_true")
+    c.set_defaults(func=cmd_jobs_resume)
 
     return parser
 

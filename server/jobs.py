@@ -1,0 +1,308 @@
+"""Long-running jobs recorded in the store: template building, evaluation, weight fits.
+
+A job is a row of the store's ``jobs`` table (kind, JSON params, status,
+progress, result). Its work is cut into *units* (one template candidate, one
+source instance of the evaluation pool, one part's fold optimisation...), run
+in phases by a :class:`concurrent.futures.ProcessPoolExecutor`. The parent
+process alone talks to SQLite: after every finished unit it writes the unit's
+JSON result into the job's ``result`` (``{"units": {key: result}}``) together
+with the progress, in one transaction. A job whose process was killed is
+resumed with :func:`run_job`: the stored units are skipped and only the missing
+ones run; since every unit is a pure function of the job's params and seed,
+the resumed job ends with exactly the results of an uninterrupted one. The
+final rows (templates, evaluation, weights) are written in the same
+transaction that marks the job ``done``, so a crash never stores them twice.
+
+Cancellation sets the store's ``cancel_requested`` flag; the runner sees it at
+its next heartbeat (every :attr:`JobSettings.heartbeat_s` seconds), stops the
+pool and marks the job ``cancelled``.
+
+Only the local process-pool backend exists; a Ray backend is not implemented.
+
+The kinds and their units are defined in :mod:`server.templates`.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import multiprocessing
+import os
+import socket
+import subprocess
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[int, int], None]
+
+KINDS = ("templates_build", "evaluate", "weights_fit")
+"""Job kinds :func:`run_job` knows (see :data:`server.templates.JOB_KINDS`)."""
+
+
+@dataclass(frozen=True)
+class JobSettings:
+    """Runner settings."""
+
+    workers: int = 2
+    """Worker processes (this machine has 2 cores); 0 runs units in the runner itself."""
+    heartbeat_s: float = 2.0
+    """Seconds between heartbeats (and cancel checks) while units run."""
+
+
+SETTINGS = JobSettings()
+
+
+def _open(store_path: str | Path):
+    """A store from its home folder or its ``.sqlite`` file."""
+    from db.store import Store, open_store
+
+    p = Path(store_path)
+    return Store(p) if p.suffix == ".sqlite" else open_store(p)
+
+
+def _me() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _alive(worker: str | None) -> bool:
+    """Whether the process named ``host:pid`` runs (only known for this host)."""
+    if not worker or ":" not in worker:
+        return False
+    host, _, pid = worker.rpartition(":")
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # A zombie (killed child not yet reaped) counts as gone.
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().split(") ")[-1][0]
+        return state != "Z"
+    except OSError:
+        return True
+
+
+# -- worker side ----------------------------------------------------------------------------
+
+_WORKER_SIMS = None
+
+
+def _worker_sims():
+    global _WORKER_SIMS
+    if _WORKER_SIMS is None:
+        from planner.transfer import SimCache
+
+        _WORKER_SIMS = SimCache(capacity=24)
+    return _WORKER_SIMS
+
+
+def _run_unit(fn: Callable[..., Any], args: tuple, kwargs: dict) -> Any:
+    """Run one unit in a worker, reusing that process's simulations."""
+    return fn(*args, sims=_worker_sims(), **kwargs)
+
+
+# -- public API -------------------------------------------------------------------------------
+
+
+def create_job(store_path: str | Path, kind: str, params: dict) -> int:
+    """Record a queued job (params checked by its kind); return its id."""
+    from server.templates import JOB_KINDS
+
+    if kind not in JOB_KINDS:
+        raise ValueError(f"unknown job kind {kind!r} (known: {', '.join(JOB_KINDS)})")
+    params = JOB_KINDS[kind].check_params(dict(params))
+    with _open(store_path) as store:
+        return store.create_job(kind, params)
+
+
+def start_job(store_path: str | Path, kind: str, params: dict, *,
+              log_file: str | Path | None = None) -> int:
+    """Record a job and run it in the background (a detached ``python -m server.jobs``).
+
+    Returns the job id at once; follow it with :func:`job_status`.
+    """
+    job_id = create_job(store_path, kind, params)
+    spawn(store_path, job_id, log_file=log_file)
+    return job_id
+
+
+def spawn(store_path: str | Path, job_id: int, *,
+          log_file: str | Path | None = None) -> subprocess.Popen:
+    """Run (or resume) job ``job_id`` in a detached process; return its handle."""
+    out = open(log_file, "ab") if log_file else subprocess.DEVNULL  # noqa: SIM115
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-m", "server.jobs", str(store_path), str(int(job_id))],
+            stdout=out, stderr=out, stdin=subprocess.DEVNULL, start_new_session=True)
+    finally:
+        if log_file:
+            out.close()
+
+
+def cancel_job(store_path: str | Path, job_id: int) -> dict:
+    """Ask a job to stop (a queued one is cancelled at once); return its status."""
+    with _open(store_path) as store:
+        store.request_cancel(job_id)
+    return job_status(store_path, job_id)
+
+
+def job_status(store_path: str | Path, job_id: int) -> dict:
+    """``{"id", "kind", "status", "done", "total", "result", "error", "cancel_requested",
+    "worker", "alive"}``; ``result`` is the final result once done (None before)."""
+    with _open(store_path) as store:
+        j = store.get_job(job_id)
+    result = j.result if j.status == "done" else None
+    return {"id": j.id, "kind": j.kind, "status": j.status, "done": j.progress_done,
+            "total": j.progress_total, "result": result, "error": j.error,
+            "cancel_requested": j.cancel_requested, "worker": j.worker,
+            "alive": _alive(j.worker) if j.status == "running" else False,
+            "params": j.params}
+
+
+def list_jobs(store_path: str | Path) -> list[dict]:
+    """Every job's status (without results)."""
+    with _open(store_path) as store:
+        ids = [j.id for j in store.list_jobs()]
+    out = []
+    for i in ids:
+        s = job_status(store_path, i)
+        s.pop("result")
+        out.append(s)
+    return out
+
+
+def run_job(store_path: str | Path, job_id: int, *, progress: Progress | None = None,
+            settings: JobSettings = SETTINGS) -> dict:
+    """Run (or resume) job ``job_id`` in the foreground; return :func:`job_status`.
+
+    A queued job starts; a ``running`` job whose process is gone (killed,
+    crashed) is resumed from its checkpointed units; a finished job is
+    returned as it is. Raises ``ValueError`` if another live process runs it.
+    ``progress(done, total)`` is called as units finish.
+    """
+    from server.templates import JOB_KINDS
+
+    with _open(store_path) as store:
+        job = store.get_job(job_id)
+        if job.finished:
+            return job_status(store_path, job_id)
+        if job.status == "running" and _alive(job.worker) and job.worker != _me():
+            raise ValueError(f"job {job_id} is being run by process {job.worker}")
+        if job.cancel_requested:
+            store.update_job(job_id, status="cancelled")
+            return job_status(store_path, job_id)
+        store.update_job(job_id, status="running", worker=_me())
+        done: dict[str, Any] = {}
+        if isinstance(job.result, dict) and isinstance(job.result.get("units"), dict):
+            done = dict(job.result["units"])
+        try:
+            spec = JOB_KINDS[job.kind](store, job.params, job_id=job_id)
+            status = _run_phases(store, job_id, spec, done, progress, settings)
+            if status == "done":
+                with store.transaction():
+                    result = spec.finish(store, done)
+                    store.update_job(job_id, status="done", result=result,
+                                     progress_done=len(done))
+        except BaseException as exc:
+            if isinstance(exc, Exception):
+                log.exception("job %d failed", job_id)
+                msg = f"{type(exc).__name__}: {exc}"
+                try:
+                    store.update_job(job_id, status="failed", error=msg[:2000])
+                except ValueError:
+                    pass
+            raise
+    return job_status(store_path, job_id)
+
+
+def _run_phases(store, job_id: int, spec, done: dict, progress: Progress | None,
+                settings: JobSettings) -> str:
+    """Run every phase's missing units; return ``"done"`` or ``"cancelled"``."""
+    total = len(done)
+
+    def checkpoint() -> bool:
+        """Store the units and progress; True if a cancel was requested."""
+        with store.transaction():
+            store.update_job(job_id, result={"units": done}, progress_done=len(done),
+                             progress_total=max(total, len(done)))
+            job = store.heartbeat(job_id)
+        if progress is not None:
+            progress(len(done), max(total, len(done)))
+        return job.cancel_requested
+
+    executor = None
+    completed = False
+    try:
+        for phase in spec.phases:
+            units = spec.units(phase, done)
+            total = len(done) + sum(1 for key, *_ in units if key not in done)
+            total += spec.remaining_estimate(phase)
+            todo = [u for u in units if u[0] not in done]
+            if checkpoint():
+                return _cancel(store, job_id)
+            inline = [u for u in todo if u[1] is None]
+            for key, _, value in inline:  # phases computed in the runner (cheap)
+                done[key] = value()
+            if inline and checkpoint():
+                return _cancel(store, job_id)
+            todo = [u for u in todo if u[1] is not None]
+            if not todo:
+                continue
+            if settings.workers <= 0:
+                for key, fn, (args, kwargs) in todo:
+                    done[key] = fn(*args, **kwargs)
+                    if checkpoint():
+                        return _cancel(store, job_id)
+                continue
+            if executor is None:
+                executor = cf.ProcessPoolExecutor(
+                    max_workers=settings.workers,
+                    mp_context=multiprocessing.get_context("fork"))
+            futures = {executor.submit(_run_unit, fn, args, kwargs): key
+                       for key, fn, (args, kwargs) in todo}
+            pending = set(futures)
+            while pending:
+                finished, pending = cf.wait(pending, timeout=settings.heartbeat_s,
+                                            return_when=cf.FIRST_COMPLETED)
+                for fut in finished:
+                    done[futures[fut]] = fut.result()
+                if checkpoint():
+                    for fut in pending:
+                        fut.cancel()
+                    return _cancel(store, job_id)
+        completed = True
+        return "done"
+    finally:
+        if executor is not None:
+            if not completed:  # cancelled or interrupted: do not wait for running units
+                for proc in list((executor._processes or {}).values()):
+                    proc.terminate()
+            executor.shutdown(wait=completed, cancel_futures=True)
+
+
+def _cancel(store, job_id: int) -> str:
+    store.update_job(job_id, status="cancelled")
+    return "cancelled"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m server.jobs STORE JOB_ID``: run one job (used by :func:`start_job`)."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 2:
+        print("usage: python -m server.jobs STORE_HOME JOB_ID", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    run_job(args[0], int(args[1]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
