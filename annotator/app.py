@@ -1,0 +1,154 @@
+"""The annotator app: one viser server, one set of views per browser tab.
+
+:func:`start_annotator` opens the store, starts a ``viser.ViserServer`` and,
+for every client that connects, builds the views (labelling, category,
+grasps, transfer, plots, jobs) in that client's own GUI and scene, so tutors
+working at the same time each see their own object. A "View" button group at
+the top switches between them. All data goes through the store, so a reload
+or a restarted server shows exactly what was saved.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+VIEWS = ("Label", "Category", "Grasps", "Transfer", "Plots", "Jobs")
+
+
+@dataclass
+class ClientViews:
+    """The views built for one client."""
+
+    client: object
+    views: dict[str, object] = field(default_factory=dict)
+    active: str = "Label"
+
+
+class AnnotatorApp:
+    """Shared state of the running app: the store, the server and each client's views.
+
+    Args:
+        store: an open ``db.Store`` (shared by all clients; it is thread-safe).
+        server: the ``viser.ViserServer``.
+        store_path: path of the SQLite file (for jobs started from the UI).
+    """
+
+    def __init__(self, store, server, store_path: Path) -> None:
+        self.store, self.server, self.store_path = store, server, Path(store_path)
+        self.clients: dict[int, ClientViews] = {}
+        self.current_object: dict[int, int] = {}
+        self._listeners: dict[str, list[Callable]] = {}
+        self._lock = threading.Lock()
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+
+    # -- events for tests and benchmarks -------------------------------------------
+    def listen(self, name: str, fn: Callable) -> None:
+        """Call ``fn(*args)`` whenever the app fires event ``name`` (e.g. ``label_click``)."""
+        self._listeners.setdefault(name, []).append(fn)
+
+    def fire(self, name: str, *args) -> None:
+        for fn in list(self._listeners.get(name, ())):
+            try:
+                fn(*args)
+            except Exception:  # a listener must not break the UI
+                log.exception("listener for %s failed", name)
+
+    # -- clients ---------------------------------------------------------------------
+    def _on_connect(self, client) -> None:
+        from annotator.category_view import CategoryView
+        from annotator.grasps import GraspView, TransferView
+        from annotator.jobs_view import JobsView
+        from annotator.labelling import LabellingView
+        from annotator.plots import PlotsView
+
+        cv = ClientViews(client)
+        with self._lock:
+            self.clients[client.client_id] = cv
+        client.gui.configure_theme(control_width="large")
+        switch = client.gui.add_button_group("View", VIEWS, order=0)
+        cv.views["Label"] = LabellingView(self, client)
+        cv.views["Category"] = CategoryView(self, client)
+        cv.views["Grasps"] = GraspView(self, client)
+        cv.views["Transfer"] = TransferView(self, client)
+        cv.views["Plots"] = PlotsView(self, client)
+        cv.views["Jobs"] = JobsView(self, client)
+        switch.on_click(lambda e: self.show_view(client.client_id, e.target.value))
+        self.show_view(client.client_id, "Label")
+        self.fire("client_ready", client.client_id, cv)
+
+    def _on_disconnect(self, client) -> None:
+        with self._lock:
+            cv = self.clients.pop(client.client_id, None)
+        self.current_object.pop(client.client_id, None)
+        if cv is not None:
+            for v in cv.views.values():
+                close = getattr(v, "close", None)
+                if close is not None:
+                    close()
+
+    def show_view(self, client_id: int, name: str) -> None:
+        """Show view ``name`` (one of :data:`VIEWS`) to a client, hiding the others."""
+        cv = self.clients[client_id]
+        cv.active = name
+        for key, view in cv.views.items():
+            if key != name:
+                view.set_visible(False)
+        cv.views[name].set_visible(True)
+        self.fire("view_shown", client_id, name)
+
+
+@dataclass
+class AnnotatorHandle:
+    """A running annotator: ``url`` to open, ``stop()`` to end it."""
+
+    app: AnnotatorApp
+    server: object
+    host: str
+    port: int
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}/"
+
+    def stop(self) -> None:
+        """Stop the viser server and close the store."""
+        self.server.stop()
+        self.app.store.close()
+
+
+def start_annotator(store_path: str | Path, *, host: str = "127.0.0.1",
+                    port: int = 8080) -> AnnotatorHandle:
+    """Start the annotator UI on ``host:port`` over the store file ``store_path``.
+
+    ``store_path`` is the SQLite file (or the data folder holding
+    ``partgrasp.sqlite``). ``port=0`` picks a free port. viser moves to the
+    next port when the given one is busy: ``handle.port`` is the real one.
+    """
+    import viser
+
+    from db import Store
+    from server import pipeline
+
+    path = Path(store_path)
+    if path.is_dir():
+        from db.store import DB_FILENAME
+
+        path = path / DB_FILENAME
+    store = Store(path)
+    pipeline.ensure_categories(store)
+    pipeline.ensure_hands(store)
+    server = viser.ViserServer(host=host, port=port, label="PartGrasp annotator", verbose=False)
+    server.scene.set_up_direction("+z")
+    app = AnnotatorApp(store, server, path)
+    real = int(server.get_port())
+    if port and real != port:
+        log.warning("port %d busy: the annotator listens on %d", port, real)
+    log.info("annotator at http://%s:%d/", host, real)
+    return AnnotatorHandle(app, server, host, real)

@@ -1,0 +1,168 @@
+"""Scene helpers shared by the views: part colours and per-segment mesh nodes.
+
+viser's simple meshes take one colour, so a segmented object is drawn as one
+mesh node per segment (``<root>/seg/<k>``), each holding only its own faces
+and vertices. Relabelling assigns ``handle.color`` in place, and segmentation
+edits assign ``handle.vertices`` / ``handle.faces`` in place inside
+``server.atomic()``: re-adding nodes makes the browser reload them, and quick
+follow-up clicks would then miss the mesh.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import zlib
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+PART_PALETTE: tuple[tuple[int, int, int], ...] = (
+    (230, 97, 1), (38, 120, 178), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+    (23, 190, 207), (188, 189, 34), (227, 119, 194),
+)
+"""Colours of part names, by position in the category vocabulary."""
+
+UNLABELLED_GREYS: tuple[tuple[int, int, int], ...] = (
+    (150, 150, 150), (185, 185, 185), (120, 120, 125), (205, 200, 195), (165, 160, 170),
+)
+"""Colours of unlabelled segments (cycled by segment id, so boundaries show)."""
+
+SELECTED_COLOR = (255, 215, 0)
+"""Colour of the selected segment."""
+
+
+def part_color(name: str, vocabulary: Sequence[str]) -> tuple[int, int, int]:
+    """Colour of part ``name``: the same in every view and for every instance."""
+    if name in vocabulary:
+        i = list(vocabulary).index(name)
+        if i < len(PART_PALETTE):
+            return PART_PALETTE[i]
+    h = (zlib.crc32(name.encode()) % 360) / 360.0
+    r, g, b = colorsys.hsv_to_rgb(h, 0.7, 0.85)
+    return int(r * 255), int(g * 255), int(b * 255)
+
+
+def segment_colors(names: Sequence[str | None], vocabulary: Sequence[str],
+                   selected: int | None = None) -> np.ndarray:
+    """(n_segments, 3) uint8 colour per segment from its part name (None = grey)."""
+    out = np.empty((len(names), 3), dtype=np.uint8)
+    for k, n in enumerate(names):
+        out[k] = part_color(n, vocabulary) if n else UNLABELLED_GREYS[k % len(UNLABELLED_GREYS)]
+    if selected is not None and 0 <= selected < len(names):
+        out[selected] = SELECTED_COLOR
+    return out
+
+
+def legend_html(vocabulary: Sequence[str], present: Sequence[str] = ()) -> str:
+    """An HTML legend of the part colours (parts present on the object in bold)."""
+    rows = []
+    for n in vocabulary:
+        r, g, b = part_color(n, vocabulary)
+        weight = "bold" if n in present else "normal"
+        rows.append(f'<span style="display:inline-block;width:0.9em;height:0.9em;'
+                    f'background:rgb({r},{g},{b});margin-right:0.3em"></span>'
+                    f'<span style="font-weight:{weight};margin-right:0.8em">{n}</span>')
+    rows.append('<span style="display:inline-block;width:0.9em;height:0.9em;'
+                'background:rgb(170,170,170);margin-right:0.3em"></span>unlabelled')
+    return '<div style="font-size:0.85em;padding:0.2em 0.5em">' + "".join(rows) + "</div>"
+
+
+def split_by_segment(vertices: np.ndarray, faces: np.ndarray, face_segment: np.ndarray,
+                     n_segments: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per segment ``(vertices (n, 3) float32, faces (m, 3) uint32)`` holding only its faces."""
+    order = np.argsort(face_segment, kind="stable")
+    bounds = np.searchsorted(face_segment[order], np.arange(n_segments + 1))
+    out = []
+    for k in range(n_segments):
+        fk = faces[order[bounds[k]:bounds[k + 1]]]
+        used, inv = np.unique(fk, return_inverse=True)
+        out.append((np.asarray(vertices[used], dtype=np.float32),
+                    inv.reshape(-1, 3).astype(np.uint32)))
+    return out
+
+
+class SegmentedMesh:
+    """An object drawn as one mesh node per segment, updated in place.
+
+    Args:
+        server: the ``viser.ViserServer`` (for ``atomic()``).
+        scene: the scene API to draw into (a client's or the server's).
+        root: node path prefix, e.g. ``/label/object``.
+        position: (3,) world position of the object frame (no rotation), metres.
+        on_click: called with ``(segment, event)`` when a segment is clicked.
+    """
+
+    def __init__(self, server, scene, root: str, *, position=(0.0, 0.0, 0.0),
+                 on_click: Callable | None = None, on_drag: Callable | None = None,
+                 opacity: float | None = None) -> None:
+        self.server, self.scene, self.root = server, scene, root
+        self.position = np.asarray(position, dtype=np.float64)
+        self.on_click, self.on_drag, self.opacity = on_click, on_drag, opacity
+        self.handles: list = []
+
+    def _add(self, k: int, v: np.ndarray, f: np.ndarray, color) -> object:
+        h = self.scene.add_mesh_simple(
+            f"{self.root}/seg/{k}", v, f, color=tuple(int(c) for c in color),
+            position=tuple(self.position), side="double", opacity=self.opacity)
+        if self.on_click is not None:
+            h.on_click(lambda event, k=k: self.on_click(k, event))
+        if self.on_drag is not None:
+            h.on_drag(lambda event, k=k: self.on_drag(k, event))
+        return h
+
+    def show(self, vertices: np.ndarray, faces: np.ndarray, face_segment: np.ndarray,
+             n_segments: int, colors: np.ndarray) -> None:
+        """Draw (or redraw in place) the segments with ``colors`` (n_segments, 3) uint8."""
+        pieces = split_by_segment(vertices, faces, np.asarray(face_segment), n_segments)
+        with self.server.atomic():
+            for k, (v, f) in enumerate(pieces):
+                if k < len(self.handles):
+                    h = self.handles[k]
+                    h.vertices, h.faces = v, f
+                    h.color = tuple(int(c) for c in colors[k])
+                    h.visible = len(f) > 0
+                else:
+                    self.handles.append(self._add(k, v, f, colors[k]))
+            for h in self.handles[n_segments:]:
+                h.remove()
+            del self.handles[n_segments:]
+
+    def recolor(self, colors: np.ndarray) -> None:
+        """Assign new segment colours in place (the click-to-recolour path)."""
+        with self.server.atomic():
+            for h, c in zip(self.handles, colors, strict=False):
+                c = tuple(int(x) for x in c)
+                if tuple(h.color) != c:
+                    h.color = c
+
+    def set_visible(self, visible: bool) -> None:
+        for h in self.handles:
+            h.visible = visible
+
+    def remove(self) -> None:
+        for h in self.handles:
+            h.remove()
+        self.handles = []
+
+
+def value_colors(values: np.ndarray, lo: float | None = None,
+                 hi: float | None = None) -> np.ndarray:
+    """(n, 3) uint8 colours of ``values`` (n,): red (low) through yellow to green (high)."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        return np.zeros((0, 3), dtype=np.uint8)
+    lo = float(np.nanmin(v)) if lo is None else lo
+    hi = float(np.nanmax(v)) if hi is None else hi
+    t = np.clip((v - lo) / (hi - lo), 0.0, 1.0) if hi > lo else np.ones_like(v)
+    red = np.where(t < 0.5, 1.0, 2.0 * (1.0 - t))
+    green = np.where(t < 0.5, 2.0 * t, 1.0)
+    return (np.stack([red * 215 + 20, green * 190 + 30, np.full_like(t, 40)], axis=1)
+            ).astype(np.uint8)
+
+
+def colorbar_html(label: str, lo: float, hi: float) -> str:
+    """A small HTML colour bar matching :func:`value_colors`."""
+    return ('<div style="font-size:0.85em;padding:0.2em 0.5em">'
+            f'{label}: {lo:.3g} <span style="display:inline-block;width:8em;height:0.8em;'
+            'background:linear-gradient(to right, rgb(235,30,40), rgb(235,220,40), '
+            f'rgb(20,220,40))"></span> {hi:.3g}</div>')

@@ -1,0 +1,149 @@
+"""Labelling handlers called directly (no browser): labels, merge, brush, undo, conflicts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import viser
+
+from annotator.app import AnnotatorApp
+from annotator.labelling import LabellingView
+from annotator.state import TUTOR_MODE, LabelSession
+from db import Store
+from tests.annotator.fakes import FakeClient, ray_at
+
+
+@pytest.fixture
+def view(store_path):
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    store = Store(store_path)
+    app = AnnotatorApp(store, server, store_path)
+    v = LabellingView(app, FakeClient(server))
+    yield v
+    server.stop()
+    store.close()
+
+
+def _hammer(view, k):
+    return view.store.list_objects("hammer")[k]
+
+
+def test_click_casts_the_ray_and_selects_the_faces_segment(view, objects):
+    obj = _hammer(view, 0)
+    view.select_object(obj.id)
+    gt = objects[0]
+    head = int(np.flatnonzero(gt.face_part == gt.part_names.index("head"))[5])
+    view._on_segment_click(0, ray_at(gt.vertices, gt.faces, head))
+    assert view.selected == gt.part_names.index("head")
+    assert view.session.part_of(view.selected).name == "head"
+    assert view.last_timings["click_to_recolour_s"] < 1.0
+    # The selected segment is drawn highlighted, the others in their part colours.
+    assert tuple(view.mesh.handles[view.selected].color) == (255, 215, 0)
+
+
+def test_assign_label_and_attributes_reach_the_store_and_survive_reload(view, store_path):
+    obj = _hammer(view, 3)  # segmented, unlabelled
+    view.select_object(obj.id)
+    assert obj.status == "segmented"
+    view.select_segment(0)
+    assert view.assign_part("handle").ok
+    assert view.set_functional_label("attention").ok
+    assert view.set_grasp_prohibited(True).ok
+    assert view.set_tasks("handover, pour").ok
+    other = Store(store_path)  # what another process (or a restarted server) sees
+    seg = other.current_segmentation(obj.id)
+    (part,) = other.list_parts(seg.id)
+    assert (part.name, part.segment_ids, part.functional_label, part.grasp_prohibited,
+            part.tasks) == ("handle", (0,), "attention", True, ("handover", "pour"))
+    assert other.get_object(obj.id).status == "labelled"
+    other.close()
+    fresh = LabelSession(view.store, obj.id)  # a browser reload builds a new session
+    assert fresh.segment_part_names() == ["handle", None]
+
+
+def test_version_conflict_is_reported_and_nothing_is_overwritten(view, store_path):
+    obj = _hammer(view, 1)
+    view.select_object(obj.id)
+    seg = view.session.segmentation
+    other = Store(store_path)  # a second tutor saves the same object first
+    other.update_parts(seg.id, [dict(name="head", segment_ids=[0, 1])],
+                       expected_version=seg.version)
+    view.select_segment(0)
+    res = view.assign_part("handle")
+    assert not res.ok and res.conflict
+    assert "another tutor saved" in res.message
+    assert view.client.notifications[-1][0] == "Not saved"
+    parts = other.list_parts(seg.id)
+    assert [(p.name, p.segment_ids) for p in parts] == [("head", (0, 1))]
+    view.reload()
+    assert view.session.segment_part_names() == ["head", "head"]
+    assert view.assign_part("handle").ok  # after reloading, the edit goes through
+    other.close()
+
+
+def test_merge_brush_and_undo_store_versioned_tutor_segmentations(view, objects):
+    obj = _hammer(view, 0)
+    view.select_object(obj.id)
+    gt = objects[0]
+    first_seg = view.session.segmentation.id
+    head, handle = gt.part_names.index("head"), gt.part_names.index("handle")
+
+    # Brush: paint the handle faces near the head into the head segment.
+    view.select_segment(head)
+    view.set_mode("brush")
+    view.radius_sl.value = 20
+    boundary = np.flatnonzero(gt.face_part == handle)
+    top = boundary[np.argmax(gt.vertices[gt.faces[boundary]][:, :, 2].mean(axis=1))]
+    view.click_face(int(top))
+    seg2 = view.session.segmentation
+    assert seg2.mode == TUTOR_MODE and seg2.id != first_seg
+    moved = (np.asarray(seg2.face_segment) == head) & (gt.face_part == handle)
+    centres = gt.vertices[gt.faces].mean(axis=1)
+    expect = (np.linalg.norm(centres - centres[top], axis=1) <= 0.02) & (gt.face_part == handle)
+    np.testing.assert_array_equal(moved, expect)
+    assert [p.name for p in view.session.parts] == ["head", "handle"]
+
+    # Merge the handle into the head: one segment, labelled head.
+    view.set_mode("merge")
+    view.click_face(int(boundary[0]))
+    seg3 = view.session.segmentation
+    assert seg3.n_segments == 1 and seg3.id != seg2.id
+    assert view.session.segment_part_names() == ["head"]
+
+    # Undo twice: back to the brushed, then to the original segmentation and labels.
+    assert view.undo().ok
+    assert view.session.segmentation.id == seg2.id
+    assert view.undo().ok
+    assert view.session.segmentation.id == first_seg
+    np.testing.assert_array_equal(view.session.face_segment,
+                                  np.where(gt.face_part < 0, 0, gt.face_part))
+    assert view.session.segment_part_names() == list(gt.part_names)
+    assert not view.undo().ok
+
+
+def test_segmentation_edit_conflicts_with_a_concurrent_label_save(view, store_path):
+    obj = _hammer(view, 2)
+    view.select_object(obj.id)
+    seg = view.session.segmentation
+    other = Store(store_path)
+    other.update_parts(seg.id, [dict(name="handle", segment_ids=[0, 1])],
+                       expected_version=seg.version)
+    res = view.merge(0, 1)
+    assert res.conflict
+    assert other.current_segmentation(obj.id).id == seg.id  # no new current segmentation
+    other.close()
+
+
+def test_new_part_name_and_proposal_for_an_unlabelled_instance(view, objects):
+    obj = _hammer(view, 3)
+    view.select_object(obj.id)
+    proposal = view.propose()
+    gt = objects[3]
+    assert proposal == {i: n for i, n in enumerate(gt.part_names)}
+    assert view.confirm_proposal().ok
+    assert view.session.segment_part_names() == list(gt.part_names)
+    assert view.add_part_name("claw").ok
+    assert "claw" in view.store.get_category("hammer").part_names
+    view.select_segment(0)
+    assert view.assign_part("claw").ok
+    assert view.session.part_of(0).name == "claw"
