@@ -1,0 +1,481 @@
+"""Match a perceived object's segments to its category's parts (paper, section III-B).
+
+Statistics are learned from the category's labelled training meshes
+(:func:`learn_statistics`): for every part, the distribution of a few
+frame-invariant features of its points in the canonical frame, normalised by
+the object's length ``L`` along its ``z`` axis,
+
+- ``t``: mean position along the axis, ``z / L``;
+- ``w``: width, the largest extent perpendicular to the axis, ``/ L``;
+- ``r``: radial offset of the centroid from the axis, ``/ L``;
+- ``c``: ``|cos|`` of the angle between the part's principal axis and ``z``;
+
+plus the frequencies of the primitive types (:func:`planner.perception.fit_primitive`)
+fitted to the part, the object's length, and which part fixes the canonical
+``+x`` axis (the symmetry-breaking feature of :mod:`planner.categories`).
+
+:func:`match_parts` tries the axis hypotheses a tabletop object allows: lying
+(``z`` along its longest horizontal extent, either way) and standing (``z`` along
+the support normal). Under each it places the object's axis, computes every
+segment's features and gives each segment the part under which they are most
+likely; the hypothesis whose segments and length are most likely wins. Each
+matched part's frame follows :func:`planner.grasp_planner.part_frame`: the
+estimated object axes, the origin at the part's estimated centre.
+
+Frames: perceived points are in the robot frame; ``T_robot_obj`` is the
+estimated canonical frame of the object, ``T_robot_part`` a part frame.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.perception import PRIMITIVE_KINDS, PerceivedObject, Plane, fit_primitive
+
+log = logging.getLogger(__name__)
+
+FEATURES = ("t", "w", "r", "c")
+"""Segment features, in the order of :attr:`PartStats.mean`."""
+
+
+@dataclass(frozen=True)
+class MatchingParams:
+    """Floors and thresholds of the matching (dimensionless unless noted)."""
+
+    std_floor: tuple[float, float, float, float] = (0.06, 0.03, 0.04, 0.25)
+    """Smallest standard deviation of each feature: partial, noisy views spread
+    the features more than the training meshes do."""
+    length_rel_std_floor: float = 0.12
+    """Smallest standard deviation of the object length, relative to its mean."""
+    kind_weight: float = 0.5
+    """Weight of the primitive-type log-probability against the features."""
+    max_part_z: float = 3.0
+    """A part is found only if its best segment's RMS z-score is below this."""
+    max_length_z: float = 3.5
+    """The object's length may be this many standard deviations from the category's."""
+    min_part_points: int = 20
+    """A matched part needs at least this many points."""
+    slice: float = 0.01
+    """Slice length (metres) along a lying object's axis when placing the axis."""
+    samples_per_part: int = 1500
+    """Surface samples per training part."""
+
+
+PARAMS = MatchingParams()
+
+
+class MatchError(ValueError):
+    """The object does not look like the category (the message says which part or size)."""
+
+
+@dataclass(frozen=True)
+class PartStats:
+    """Feature statistics of one part over the training meshes.
+
+    ``mean``, ``std``: (4,) float64 in :data:`FEATURES` order. ``kinds``:
+    probability of each primitive type. ``on_axis``: the part's frame origin
+    (its surface centroid) lies on the object axis (radial offset < 5% of L).
+    """
+
+    part: str
+    mean: np.ndarray
+    std: np.ndarray
+    kinds: dict[str, float]
+    on_axis: bool
+    n: int
+
+
+@dataclass(frozen=True)
+class CategoryStats:
+    """What matching knows about a category, learned from its labelled meshes.
+
+    Attributes:
+        category: category name.
+        parts: one :class:`PartStats` per part, category order.
+        length_mean, length_std: object length along ``z``, metres.
+        x_rule: ``"offset"`` (``+x`` points from the axis to ``x_part``'s
+            centroid), ``"spread"`` (``x`` is ``x_part``'s widest perpendicular
+            direction, sign undetermined) or ``"free"`` (symmetric about ``z``).
+        x_part: the part that fixes ``x`` (None for ``"free"``).
+        n_objects: training meshes used.
+    """
+
+    category: str
+    parts: tuple[PartStats, ...]
+    length_mean: float
+    length_std: float
+    x_rule: str
+    x_part: str | None
+    n_objects: int
+    x_far_sign: float = 1.0
+    """For ``"spread"``: +1 if ``x_part`` reaches farther from the axis towards ``+x``
+    than towards ``-x`` on the training meshes (on average), -1 otherwise."""
+
+    def part(self, name: str) -> PartStats:
+        for p in self.parts:
+            if p.part == name:
+                return p
+        raise KeyError(f"no statistics for part {name!r} of {self.category!r}")
+
+    def to_json_dict(self) -> dict:
+        return {
+            "category": self.category, "length_mean": self.length_mean,
+            "length_std": self.length_std, "x_rule": self.x_rule, "x_part": self.x_part,
+            "n_objects": self.n_objects, "x_far_sign": self.x_far_sign,
+            "parts": [{"part": p.part, "mean": p.mean.tolist(), "std": p.std.tolist(),
+                       "kinds": dict(p.kinds), "on_axis": p.on_axis, "n": p.n}
+                      for p in self.parts],
+        }
+
+    @classmethod
+    def from_json_dict(cls, d: dict) -> CategoryStats:
+        parts = tuple(PartStats(p["part"], np.asarray(p["mean"], float),
+                                np.asarray(p["std"], float), dict(p["kinds"]),
+                                bool(p["on_axis"]), int(p["n"])) for p in d["parts"])
+        return cls(d["category"], parts, float(d["length_mean"]), float(d["length_std"]),
+                   d["x_rule"], d["x_part"], int(d["n_objects"]),
+                   float(d.get("x_far_sign", 1.0)))
+
+
+@dataclass(frozen=True)
+class MatchedPart:
+    """A category part found on the perceived object.
+
+    ``T_robot_part``: (4, 4) part frame in the robot frame; ``segments``: the
+    perceived segments assigned to it; ``points``: (K, 3) its points;
+    ``z_score``: RMS z-score of its best segment's features.
+    """
+
+    part: str
+    T_robot_part: np.ndarray
+    segments: tuple[int, ...]
+    points: np.ndarray
+    z_score: float
+
+
+@dataclass(frozen=True)
+class Match:
+    """Result of :func:`match_parts`.
+
+    Attributes:
+        category: the category matched against.
+        T_robot_obj: (4, 4) estimated canonical object frame, robot frame.
+        parts: part name -> :class:`MatchedPart`, for every part found.
+        segment_part: (S,) part name of each perceived segment.
+        hypothesis: ``"lying"`` or ``"standing"``.
+        length: estimated object length along ``z``, metres.
+        score: mean per-point log-likelihood of the winning hypothesis.
+    """
+
+    category: str
+    T_robot_obj: np.ndarray
+    parts: dict[str, MatchedPart]
+    segment_part: tuple[str, ...]
+    hypothesis: str
+    length: float
+    score: float
+
+
+# -- features -----------------------------------------------------------------------------
+
+
+def features(local: np.ndarray, length: float) -> np.ndarray:
+    """(4,) features of points ``local`` (N, 3) given in an object frame (axis = z
+    through x = y = 0, z = 0 at the bottom) for an object of ``length`` metres."""
+    z = local[:, 2]
+    xy = local[:, :2]
+    c = xy.mean(axis=0)
+    t = float(z.mean()) / length
+    r = float(np.linalg.norm(c)) / length
+    if len(local) >= 3:
+        d = xy - c
+        w_eig, w_vec = np.linalg.eigh(d.T @ d)
+        proj = d @ w_vec[:, -1]
+        w = float(np.percentile(proj, 98) - np.percentile(proj, 2)) / length
+        q = local - local.mean(axis=0)
+        _, _, vt = np.linalg.svd(q, full_matrices=False)
+        cz = float(abs(vt[0, 2]))
+    else:
+        w, cz = 0.0, 0.5
+    return np.array([t, w, r, cz])
+
+
+def _sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int,
+                    rng: np.random.Generator) -> np.ndarray:
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if area.sum() <= 0:
+        return tri.mean(axis=1)
+    i = rng.choice(len(faces), size=n, p=area / area.sum())
+    r1, r2 = rng.random((2, n))
+    s = np.sqrt(r1)
+    return (tri[i, 0] * (1 - s)[:, None] + tri[i, 1] * (s * (1 - r2))[:, None]
+            + tri[i, 2] * (s * r2)[:, None])
+
+
+def learn_statistics(category: str, objects: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                            Sequence[str]]], *,
+                     seed: int = 0, params: MatchingParams = PARAMS) -> CategoryStats:
+    """Learn a category's part statistics from labelled training meshes.
+
+    Args:
+        category: category name.
+        objects: ``(vertices (V, 3) metres canonical frame, faces (F, 3),
+            face_part (F,) int index into part_names (-1 = unlabelled),
+            part_names)`` per training mesh.
+        seed: seeds the surface sampling.
+
+    Raises:
+        ValueError: fewer than two meshes, or a part that no mesh has.
+    """
+    from planner import categories
+
+    cat = categories.get(category)
+    rng = np.random.default_rng(seed)
+    feats: dict[str, list[np.ndarray]] = {p: [] for p in cat.part_names}
+    kinds: dict[str, list[str]] = {p: [] for p in cat.part_names}
+    offsets: dict[str, list[np.ndarray]] = {p: [] for p in cat.part_names}
+    anis: dict[str, list[float]] = {p: [] for p in cat.part_names}
+    origins: dict[str, list[float]] = {p: [] for p in cat.part_names}
+    far: dict[str, list[float]] = {p: [] for p in cat.part_names}
+    lengths = []
+    for vertices, faces, face_part, names in objects:
+        v = np.asarray(vertices, dtype=np.float64)
+        f = np.asarray(faces, dtype=np.int64)
+        fp = np.asarray(face_part, dtype=np.int64)
+        length = float(v[:, 2].max() - v[:, 2].min())
+        z0 = float(v[:, 2].min())
+        lengths.append(length)
+        for k, name in enumerate(names):
+            if name not in feats:
+                continue
+            idx = np.flatnonzero(fp == k)
+            if len(idx) == 0:
+                continue
+            pts = _sample_surface(v, f[idx], params.samples_per_part, rng)
+            local = pts - [0.0, 0.0, z0]
+            feats[name].append(features(local, length))
+            kinds[name].append(fit_primitive(pts).kind)
+            tri = v[f[idx]]
+            area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
+                                        axis=1)
+            origin = (area[:, None] * tri.mean(axis=1)).sum(axis=0) / area.sum()
+            offsets[name].append(origin[:2] / length)
+            origins[name].append(float(np.linalg.norm(origin[:2])) / length)
+            d = local[:, :2] - local[:, :2].mean(axis=0)
+            ev = np.linalg.eigvalsh(d.T @ d)
+            anis[name].append(float(np.sqrt(ev[1] / max(ev[0], 1e-12))))
+            far[name].append(1.0 if abs(local[:, 0].max()) >= abs(local[:, 0].min()) else -1.0)
+    if len(lengths) < 2:
+        raise ValueError(f"need two or more labelled meshes of {category!r}, got {len(lengths)}")
+    parts = []
+    for name in cat.part_names:
+        if not feats[name]:
+            raise ValueError(f"no training mesh of {category!r} has part {name!r}")
+        F = np.stack(feats[name])
+        counts = {k: (kinds[name].count(k) + 1) / (len(kinds[name]) + len(PRIMITIVE_KINDS))
+                  for k in PRIMITIVE_KINDS}
+        parts.append(PartStats(name, F.mean(axis=0), F.std(axis=0), counts,
+                               bool(np.mean(origins[name]) < 0.05), len(F)))
+    # +x: towards the part whose centroid sits off the axis along +x, else along the
+    # widest perpendicular direction of the most anisotropic part, else free
+    mean_off = {p: np.mean(offsets[p], axis=0) for p in cat.part_names}
+    x_part = max(cat.part_names, key=lambda p: mean_off[p][0])
+    if mean_off[x_part][0] > 0.1:
+        rule = "offset"
+    else:
+        x_part = max(cat.part_names, key=lambda p: np.mean(anis[p]))
+        rule = "spread" if np.mean(anis[x_part]) > 2.0 else "free"
+        x_part = x_part if rule == "spread" else None
+    sign = 1.0 if rule != "spread" or np.mean(far[x_part]) >= 0 else -1.0
+    return CategoryStats(category, tuple(parts), float(np.mean(lengths)), float(np.std(lengths)),
+                         rule, x_part, len(lengths), sign)
+
+
+# -- hypotheses -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Hypothesis:
+    name: str
+    R: np.ndarray  # (3, 3) columns: provisional x, y, z of the object in the robot frame
+    origin: np.ndarray  # (3,) axis point at the object's bottom, robot frame
+    length: float
+
+
+def _frame(z: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
+    z = z / np.linalg.norm(z)
+    x = x_hint - (x_hint @ z) * z
+    if np.linalg.norm(x) < 1e-6:
+        x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _hypotheses(points: np.ndarray, plane: Plane, params: MatchingParams) -> list[_Hypothesis]:
+    from planner.perception import _trimmed_cylinder
+
+    up = plane.normal
+    c = points.mean(axis=0)
+    q = points - c
+    flat = q - np.outer(q @ up, up)
+    _, _, vt = np.linalg.svd(flat, full_matrices=False)
+    h = vt[0] - (vt[0] @ up) * up
+    h /= np.linalg.norm(h)
+    out = []
+    for sign in (1.0, -1.0):
+        z = sign * h
+        R = _frame(z, up)  # x = up (provisional), y = lateral
+        loc = q @ R
+        zs = loc[:, 2]
+        z_lo, z_hi = np.percentile(zs, [0.5, 99.5])
+        lat = float(np.median(loc[:, 1]))
+        # axis height: per slice, the top minus half the slice's width (round sections)
+        b = ((zs - z_lo) / params.slice).astype(np.int64)
+        nb = int(b.max()) + 1
+        top = np.full(nb, -np.inf)
+        np.maximum.at(top, b, loc[:, 0])
+        lo_l = np.full(nb, np.inf)
+        hi_l = np.full(nb, -np.inf)
+        np.minimum.at(lo_l, b, loc[:, 1])
+        np.maximum.at(hi_l, b, loc[:, 1])
+        ok = np.bincount(b, minlength=nb) >= 5
+        ht = float(np.median((top - (hi_l - lo_l) / 2)[ok])) if ok.any() else 0.0
+        origin = c + R @ np.array([ht, lat, z_lo])
+        out.append(_Hypothesis("lying", R, origin, float(z_hi - z_lo)))
+    centre, _, _ = _trimmed_cylinder(points, up)
+    height = plane.distance(points)
+    base = centre - (centre @ up + plane.offset) * up  # axis point on the plane
+    R = _frame(up, h)
+    out.append(_Hypothesis("standing", R, base, float(np.percentile(height, 99.5))))
+    return out
+
+
+def _loglik(F: np.ndarray, kinds: Sequence[str], stats: CategoryStats,
+            params: MatchingParams) -> tuple[np.ndarray, np.ndarray]:
+    """(S, P) log-likelihood and (S, P) RMS z-score of each segment under each part."""
+    floor = np.asarray(params.std_floor)
+    mean = np.stack([p.mean for p in stats.parts])
+    std = np.maximum(np.stack([p.std for p in stats.parts]), floor)
+    z = (F[:, None, :] - mean[None]) / std[None]
+    ll = -0.5 * (z ** 2).sum(axis=2) - np.log(std).sum(axis=1)[None]
+    kp = np.array([[p.kinds.get(k, 1e-3) for p in stats.parts] for k in kinds])
+    ll = ll + params.kind_weight * np.log(kp)
+    return ll, np.sqrt((z ** 2).mean(axis=2))
+
+
+def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
+                required: Sequence[str] | None = None,
+                params: MatchingParams = PARAMS) -> Match:
+    """Assign the object's segments to the category's parts and estimate the part frames.
+
+    Args:
+        obj: perceived object (robot frame) with its segments and primitives.
+        plane: the support plane it stands on.
+        stats: the category's statistics (:func:`learn_statistics`).
+        required: parts that must be found (default: all). A part that is not
+            required may be missing, e.g. a mug's handle hidden behind its body;
+            if it is the part that fixes ``+x``, ``x`` is then left free.
+
+    Returns:
+        The best :class:`Match` (its ``parts`` hold the parts found).
+
+    Raises:
+        MatchError: no hypothesis finds every part, or the object's size is
+            implausible for the category.
+    """
+    pts = obj.points
+    seg = obj.segment
+    S = obj.n_segments
+    n_seg = np.bincount(seg, minlength=S)
+    kinds = [p.kind for p in obj.primitives]
+    names = [p.part for p in stats.parts]
+    required = set(names if required is None else required)
+    len_std = max(stats.length_std, params.length_rel_std_floor * stats.length_mean)
+    best = None
+    problems = []
+    for hyp in _hypotheses(pts, plane, params):
+        L = hyp.length
+        lz = (L - stats.length_mean) / len_std
+        if abs(lz) > params.max_length_z:
+            problems.append(f"{hyp.name}: length {100 * L:.1f} cm is implausible for "
+                            f"{stats.category} ({100 * stats.length_mean:.0f} +- "
+                            f"{100 * len_std:.0f} cm)")
+            continue
+        local = (pts - hyp.origin) @ hyp.R
+        F = np.stack([features(local[seg == s], L) for s in range(S)])
+        ll, zs = _loglik(F, kinds, stats, params)
+        assign = np.argmax(ll, axis=1)
+        score = float((n_seg * ll[np.arange(S), assign]).sum() / n_seg.sum()) - 0.5 * lz ** 2
+        missing = []
+        part_z = {}
+        for k, name in enumerate(names):
+            mine = np.flatnonzero(assign == k)
+            z_best = float(zs[mine, k].min()) if len(mine) else np.inf
+            if n_seg[mine].sum() >= params.min_part_points and z_best <= params.max_part_z:
+                part_z[name] = z_best
+            elif name in required:
+                missing.append(name)
+            else:
+                score -= 1.0  # an optional part that is not seen costs a little
+        if missing:
+            problems.append(f"{hyp.name}: no segment looks like the {', '.join(missing)}")
+            continue
+        if best is None or score > best[0]:
+            best = (score, hyp, assign, part_z, local)
+    if best is None:
+        raise MatchError(f"the object does not match category {stats.category!r}: "
+                         + "; ".join(problems))
+    score, hyp, assign, part_z, local = best
+    R = _x_axis(hyp, local, seg, assign, names, stats)
+    T_robot_obj = np.eye(4)
+    T_robot_obj[:3, :3] = R
+    T_robot_obj[:3, 3] = hyp.origin
+    parts = {}
+    for k, name in enumerate(names):
+        if name not in part_z:
+            continue
+        segs = tuple(int(s) for s in np.flatnonzero(assign == k))
+        mask = np.isin(seg, segs)
+        loc = (pts[mask] - hyp.origin) @ R
+        zc = float(np.mean(np.percentile(loc[:, 2], [2, 98])))
+        xy = np.zeros(2) if stats.part(name).on_axis else loc[:, :2].mean(axis=0)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = hyp.origin + R @ np.array([xy[0], xy[1], zc])
+        parts[name] = MatchedPart(name, T, segs, pts[mask], part_z[name])
+    log.info("matched %s (%s, L = %.3f m, score %.2f): %s", stats.category, hyp.name,
+             hyp.length, score, {n: p.segments for n, p in parts.items()})
+    return Match(stats.category, T_robot_obj, parts, tuple(names[a] for a in assign), hyp.name,
+                 hyp.length, score)
+
+
+def _x_axis(hyp: _Hypothesis, local: np.ndarray, seg: np.ndarray, assign: np.ndarray,
+            names: list[str], stats: CategoryStats) -> np.ndarray:
+    """Object axes (3, 3) with ``+x`` fixed by the category's rule."""
+    z = hyp.R[:, 2]
+    x = hyp.R[:, 0]
+    if stats.x_rule != "free" and stats.x_part in names:
+        k = names.index(stats.x_part)
+        if not (assign == k).any():
+            return _frame(z, x)
+        mask = np.isin(seg, np.flatnonzero(assign == k))
+        xy = local[mask, :2]
+        if len(xy) >= 3:
+            if stats.x_rule == "offset":
+                d = xy.mean(axis=0)
+            else:
+                c = xy - xy.mean(axis=0)
+                _, vec = np.linalg.eigh(c.T @ c)
+                d = vec[:, -1]
+                # sign: towards the side where the part reaches farther from the axis
+                proj = xy @ d
+                if (abs(proj.max()) >= abs(proj.min())) != (stats.x_far_sign > 0):
+                    d = -d
+            if np.linalg.norm(d) > 1e-9:
+                x = hyp.R[:, :2] @ (d / np.linalg.norm(d))
+    return _frame(z, x)
