@@ -126,7 +126,8 @@ class GraspView:
                                          opacity=None)
         gui = client.gui
         objs = [f"{o.id}: {o.name}" for o in self.store.list_objects()] or ["(none)"]
-        hands = [h.name for h in pipeline.list_hands(self.store)]
+        hands = sorted((h.name for h in pipeline.list_hands(self.store)),
+                       key=lambda n: (n != "panda", n))
         self.folder = gui.add_folder("Grasps", order=30)
         with self.folder:
             self.object_dd = gui.add_dropdown("Object", objs)
@@ -384,7 +385,8 @@ class TransferView:
         self.outcomes: list[TransferOutcome] = []
         gui = client.gui
         cats = [c.name for c in self.store.list_categories()] or ["hammer"]
-        hands = [h.name for h in pipeline.list_hands(self.store)]
+        hands = sorted((h.name for h in pipeline.list_hands(self.store)),
+                       key=lambda n: (n != "panda", n))
         self.folder = gui.add_folder("Transfer results", order=40)
         with self.folder:
             self.category_dd = gui.add_dropdown("Category", cats, initial_value=cats[0])

@@ -33,7 +33,8 @@ class JobsView:
         self._lock = threading.Lock()
         gui = client.gui
         cats = [c.name for c in self.store.list_categories()] or ["hammer"]
-        hands = [h.name for h in pipeline.list_hands(self.store)]
+        hands = sorted((h.name for h in pipeline.list_hands(self.store)),
+                       key=lambda n: (n != "panda", n))
         self.folder = gui.add_folder("Jobs", order=60)
         with self.folder:
             self.category_dd = gui.add_dropdown("Category", cats, initial_value=cats[0])

@@ -367,6 +367,25 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_ui(args: argparse.Namespace) -> int:
+    import threading
+
+    from annotator.app import start_annotator
+    from db.store import open_store
+
+    with open_store(args.home) as store:  # creates the folder and the schema on first use
+        path = store.path
+    handle = start_annotator(path, host=args.host, port=args.port)
+    print(f"annotator UI at {handle.url} (store {path}); Ctrl-C stops it", flush=True)
+    try:
+        threading.Event().wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        handle.stop()
+    return 0
+
+
 def cmd_keys_create(args: argparse.Namespace) -> int:
     from server import auth
 
@@ -607,6 +626,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_serve_options(p)
     p.set_defaults(func=cmd_serve)
+
+    # ui
+    p = sub.add_parser(
+        "ui", help="start the browser UI alone (tutors label parts, researchers inspect grasps)",
+        description=(
+            "Start the viser annotator UI over the store: label and correct parts, compare "
+            "instances of a category, inspect grasps, templates and transfer results, see the "
+            "evaluation figures and start or cancel jobs. If the port is busy the next free one "
+            "is used; the real address is printed."
+        ),
+    )
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 = any free)")
+    p.set_defaults(func=cmd_ui)
 
     # keys
     p = sub.add_parser("keys", help="API keys for the REST API (robot, tutor, admin)")

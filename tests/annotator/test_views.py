@@ -1,0 +1,147 @@
+"""Category, grasp, transfer, plot and job views called directly (no browser)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import viser
+
+from annotator.app import AnnotatorApp
+from annotator.category_view import CategoryView, flag_inconsistent
+from annotator.grasps import GraspView, TransferView, friction_cones, posed_hand
+from annotator.jobs_view import JobsView
+from annotator.plots import PlotsView, fig6, fig7
+from db import Store
+from planner import hand_mesh, hands
+from tests.annotator.fakes import FakeClient
+
+
+@pytest.fixture
+def env(store_path):
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    store = Store(store_path)
+    app = AnnotatorApp(store, server, store_path)
+    yield app, FakeClient(server)
+    server.stop()
+    store.close()
+
+
+def test_category_view_colours_parts_alike_and_flags_a_swapped_label(env):
+    app, client = env
+    view = CategoryView(app, client)
+    view.category_dd.value = "hammer"
+    rows = view.show()
+    assert [r["object"] for r in rows] == [o.name for o in app.store.list_objects("hammer")]
+    heads = [m.handles[0].color for m in view.meshes[:3]]
+    assert len(set(map(tuple, heads))) == 1  # same colour for "head" on every instance
+    assert view.flagged == set()
+    # Swap head and handle on one instance: its parts' heights now disagree with the others.
+    obj = app.store.list_objects("hammer")[1]
+    seg = app.store.current_segmentation(obj.id)
+    app.store.update_parts(seg.id, [dict(name="head", segment_ids=[1]),
+                                    dict(name="handle", segment_ids=[0])],
+                           expected_version=seg.version)
+    view.show()
+    assert view.flagged == {(obj.name, "head"), (obj.name, "handle")}
+    assert flag_inconsistent([]) == set()
+
+
+def test_grasp_view_draws_the_posed_hand_and_shows_numbers(env):
+    app, client = env
+    view = GraspView(app, client)
+    obj = app.store.list_objects("hammer")[0]
+    view.set_object(obj.id)
+    assert view.part_dd.value == "handle"
+    view.visible = True
+    shown = view.show()
+    grasps = app.store.list_grasps(obj.id, "handle", "panda")
+    assert len(shown) == len(grasps) == len(view.hand_handles)
+    g = max(grasps, key=lambda r: r.epsilon)
+    T = g.T_object_part @ g.T_part_tcp
+    np.testing.assert_allclose(shown[0].T_obj_tcp, T)
+    # The drawn vertices are the URDF visuals posed at the grasp's joints, in the object frame.
+    parts = hand_mesh.hand_parts(hands.get_hand("panda"), g.joints)
+    v0 = parts[0].vertices[0] @ T[:3, :3].T + T[:3, 3]
+    np.testing.assert_allclose(view.hand_handles[0].vertices[0], v0, atol=1e-6)
+    text = view.select(shown[0])
+    assert f"grasp {g.id}" in text and "epsilon" in text and "T: 0.9" in text
+    view.contacts_cb.value = True
+    view._draw_contacts()
+    assert len(view.extra) == 2  # contact points and friction cones
+    view.set_source("templates")
+    assert [s.kind for s in view.shown] == ["template", "template"]
+    assert view.shown[0].numbers["T"] == pytest.approx(0.9)
+
+
+def test_friction_cone_apex_at_contact_opening_along_the_normal():
+    c = np.array([[0.1, 0.2, 0.3, 0.0, 0.0, 1.0]])
+    v, f = friction_cones(c, mu=0.5, height=0.01)
+    assert np.min(np.linalg.norm(v - c[0, :3], axis=1)) < 1e-7  # apex on the contact
+    assert v[:, 2].max() == pytest.approx(0.31, abs=1e-6)
+    assert np.abs(v[:, :2] - [0.1, 0.2]).max() == pytest.approx(0.005, abs=1e-6)
+    hv, hf = posed_hand(hands.get_hand("panda"), np.eye(4), None)
+    assert hf.max() < len(hv)
+
+
+def test_transfer_view_applies_a_template_to_every_labelled_instance(env):
+    app, client = env
+    view = TransferView(app, client)
+    view.category_dd.value = "hammer"
+    view.refresh_templates()
+    outcomes = view.apply()
+    labelled = [o.id for o in app.store.list_objects("hammer") if o.status != "segmented"]
+    assert [o.object_id for o in outcomes] == labelled
+    assert {o.outcome for o in outcomes} <= {"success", "collision", "no force closure"}
+    # On the object the grasp was planned on, the template's pose reproduces the grasp.
+    assert outcomes[0].outcome == "success"
+    assert "instances succeed" in view.table_md.content
+
+
+METRICS = {
+    "percentages": [5, 50, 100],
+    "parts": [{"category": "hammer", "part": "head", "folds": 3, "success_all": 0.5,
+               "success_top5": 0.8, "success_top5_optimised": 0.9},
+              {"category": "hammer", "part": "handle", "folds": 3, "success_all": 0.6,
+               "success_top5": 0.7, "success_top5_optimised": None}],
+    "categories": {"hammer": {"folds": 6, "curve": [0.75, 0.6, 0.55]}},
+    "overall": {"folds": 6, "success_all": 0.55, "success_top5": 0.75,
+                "success_top5_optimised": 0.9, "curve": [0.75, 0.6, 0.55]},
+}
+
+
+def test_fig6_and_fig7_plot_the_stored_numbers(env):
+    f6 = fig6(METRICS)
+    assert [t.name for t in f6.data] == ["all grasps", "top 5 % by T", "top 5 % by T, optimised"]
+    assert list(f6.data[1].y) == [80.0, 70.0] and list(f6.data[2].y) == [90.0, None]
+    assert list(f6.data[0].x) == ["hammer/head", "hammer/handle"]
+    f7 = fig7(METRICS)
+    assert list(f7.data[0].x) == [5, 50, 100]
+    np.testing.assert_allclose(list(f7.data[0].y), [75.0, 60.0, 55.0])
+    app, client = env
+    app.store.add_evaluation("leave_one_out", METRICS, category="hammer", hand="panda")
+    view = PlotsView(app, client)
+    view.set_visible(True)
+    assert len(view.plot_handles) == 2
+    assert "55.0 %" in view.info_md.content
+
+
+def test_jobs_view_starts_lists_and_cancels(env, monkeypatch):
+    from server import jobs
+
+    app, client = env
+    spawned = []
+    monkeypatch.setattr(jobs, "spawn", lambda path, jid, **kw: spawned.append(jid))
+    view = JobsView(app, client)
+    view.category_dd.value = "hammer"
+    jid = view.start("templates_build")
+    assert spawned == [jid]
+    job = app.store.get_job(jid)
+    assert (job.kind, job.status, job.params["category"], job.params["per_part"]) == (
+        "templates_build", "queued", "hammer", 10)
+    assert jid in view.job_widgets
+    status = view.cancel(jid)
+    assert status["status"] == "cancelled"
+    assert jid not in view.job_widgets and "cancelled" in view.finished_md.content
+    view.labels_dd.value = "bogus"  # refused by the job kind's check: a notification
+    assert view.start("evaluate") is None
+    assert client.notifications[-1][0] == "Cannot start"
