@@ -1,0 +1,78 @@
+"""Leave-one-out folds and summary on a pool with known outcomes; the report files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.evaluation import EvalSettings, PartEvaluation, Pool, folds, n_top, summarise
+from planner.report import FIG6, FIG7, PAGE, write_report
+from planner.transfer import TransferOutcomes
+
+
+def _pool():
+    """m = 4 instances, 4 grasps (two planned on instance 0, one on 1, one on 2).
+
+    Grasp 0 succeeds everywhere, grasp 1 collides everywhere, grasp 2 succeeds
+    only on instance 3, grasp 3 succeeds on 0 and 1 and fails on 3.
+    """
+    m = 4
+    source = np.array([0, 0, 1, 2])
+    att = np.ones((4, m), dtype=bool)
+    att[np.arange(4), source] = False
+    ok = np.array([[1, 1, 1, 1], [0, 0, 0, 0], [0, 0, 0, 1], [1, 1, 0, 0]], dtype=bool)
+    col = np.zeros((4, m), dtype=bool)
+    col[1] = True
+    eps = np.where(ok, 0.1, 0.0)
+    return Pool(np.tile(np.eye(4), (4, 1, 1)), source, TransferOutcomes(att, col, ok, eps)), m
+
+
+W = np.array([-1.0, 0.0, 1.0])  # T = q2 - q0
+
+
+def test_folds_rank_by_T_without_the_left_out_object():
+    pool, m = _pool()
+    fs = folds(pool, m, W)
+    assert [f.left_out for f in fs] == [0, 1, 2, 3]
+    # Fold 3: templates 0..3 all allowed (none planned on 3); T over instances != source, 3.
+    f3 = fs[3]
+    np.testing.assert_array_equal(f3.templates, [0, 3, 2, 1])
+    np.testing.assert_allclose(f3.T, [1.0, 1.0, 0.0, -1.0])
+    np.testing.assert_array_equal(f3.success, [True, False, True, False])
+    # Fold 0: grasps planned on 0 are not templates; equal T ties break by pool index.
+    np.testing.assert_array_equal(fs[0].templates, [2, 3])
+    np.testing.assert_allclose(fs[0].T, [0.5, 0.5])
+    np.testing.assert_array_equal(fs[0].success, [False, True])
+
+
+def test_summary_numbers():
+    pool, m = _pool()
+    fs = folds(pool, m, W)
+    opt = [[True], [True], [False], [True]]
+    s = summarise([PartEvaluation("hammer", "handle", m, fs, opt)],
+                  EvalSettings(top_fraction=0.25, percentages=(25, 50, 100)))
+    p = s["parts"][0]
+    per_fold_all = [np.mean(f.success) for f in fs]
+    assert p["success_all"] == pytest.approx(np.mean(per_fold_all))
+    assert p["success_top5"] == pytest.approx(np.mean([f.success[0] for f in fs]))
+    assert p["success_top5_optimised"] == pytest.approx(0.75)
+    assert p["curve"][-1] == pytest.approx(p["success_all"])
+    assert p["curve"][0] == pytest.approx(p["success_top5"])
+    assert s["overall"]["pairs"] == sum(len(f.success) for f in fs)
+    assert -1.0 <= s["overall"]["spearman_T_success"] <= 1.0
+    assert s["categories"]["hammer"]["success_all"] == pytest.approx(p["success_all"])
+
+
+def test_n_top():
+    assert [n_top(n, 0.05) for n in (0, 1, 19, 20, 21, 40, 41)] == [0, 1, 1, 1, 2, 2, 3]
+
+
+def test_report_writes_pngs_and_html(tmp_path):
+    pool, m = _pool()
+    fs = folds(pool, m, W)
+    s = summarise([PartEvaluation("hammer", "handle", m, fs, [[True]] * 4)])
+    page = write_report(s, tmp_path / "rep", info={"hand": "panda"})
+    for name in (FIG6, FIG7):
+        assert (tmp_path / "rep" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    html = page.read_text()
+    assert page.name == PAGE and FIG6 in html and FIG7 in html and "handle" in html

@@ -1,0 +1,135 @@
+"""Jobs: a killed evaluation resumes to the uninterrupted result; templates; weights; cancel."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from db.store import open_store
+from planner.dataset import generate_object
+from server import cli, jobs, pipeline
+
+
+def _make_home(path, n=3):
+    objs = [generate_object("hammer", i, 0, resolution=24) for i in range(n)]
+    with open_store(path) as store:
+        pipeline.store_generated(store, objs)
+        pipeline.ensure_hands(store)
+    return path
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """The CLI's evaluation of 3 hammers run to the end in one process."""
+    home = _make_home(tmp_path_factory.mktemp("full"))
+    out = home / "ev.json"
+    rc = cli.main(["--home", str(home), "evaluate", "--category", "hammer", "--json", str(out),
+                   "--report", str(home / "rep"), "--grasps-per-instance", "1",
+                   "--workers", "0"])
+    assert rc == 0
+    return home, json.loads(out.read_text())
+
+
+def _strip_ids(s: dict) -> dict:
+    s = json.loads(json.dumps(s))
+    s.pop("evaluation_id", None)
+    s["weights"].pop("id", None)
+    return s
+
+
+def test_evaluate_cli_writes_json_and_report(uninterrupted):
+    home, s = uninterrupted
+    assert {p["part"] for p in s["parts"]} == {"head", "handle"}
+    for p in s["parts"]:
+        assert p["instances"] == 3 and p["folds"] == 3
+        for k in ("success_all", "success_top5", "success_top5_optimised"):
+            assert 0.0 <= p[k] <= 1.0
+    assert (home / "rep" / "index.html").is_file()
+    with open_store(home) as store:
+        assert len(store.list_evaluations(kind="leave_one_out")) == 1
+        w = store.get_weights("hammer")
+        assert w.category == "hammer"
+        assert w.n_samples == 6 and len(w.data["q"]) == 6  # fitted on the pool, data kept
+        np.testing.assert_allclose(w.w, s["weights"]["w"])
+
+
+def test_killed_job_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted):
+    _, expected = uninterrupted
+    home = _make_home(tmp_path / "killed")
+    params = {"category": "hammer", "grasps_per_instance": 1, "seed": 0,
+              "labels": "ground-truth", "hand": "panda"}
+    job_id = jobs.create_job(home, "evaluate", params)
+    proc = jobs.spawn(home, job_id)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            st = jobs.job_status(home, job_id)
+            if st["done"] >= 1:
+                break
+            assert proc.poll() is None, "the job process ended before a unit finished"
+            time.sleep(0.02)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    st = jobs.job_status(home, job_id)
+    assert st["status"] == "running" and not st["alive"]
+    kept = st["done"]
+    assert 1 <= kept < 8  # 6 pool units + 1 weights step + 2 optimisations = 9
+    seen = []
+    final = jobs.run_job(home, job_id, progress=lambda d, t: seen.append(d),
+                         settings=jobs.JobSettings(workers=0))
+    assert final["status"] == "done"
+    assert seen[0] >= kept  # checkpointed units were not run again
+    assert _strip_ids(final["result"]) == _strip_ids(expected)
+    with open_store(home) as store:
+        assert len(store.list_evaluations()) == 1  # stored once
+    # A finished job is returned as it is.
+    assert jobs.run_job(home, job_id)["status"] == "done"
+
+
+def test_templates_build_stores_ordered_templates_and_replaces_them(tmp_path):
+    home = _make_home(tmp_path / "tpl")
+    with open_store(home) as store:
+        store.set_weights([-1.0, 10.0, 1.0], fit_quality=0.5, n_samples=10)
+    params = {"category": "hammer", "per_part": 2, "optimize": True, "maxeval": 6}
+    for _ in range(2):
+        job_id = jobs.create_job(home, "templates_build", params)
+        st = jobs.run_job(home, job_id, settings=jobs.JobSettings(workers=0))
+        assert st["status"] == "done"
+    r = st["result"]
+    with open_store(home) as store:
+        rows = store.query_templates(category="hammer", part="handle")
+        assert len(rows) == r["per_part"]["handle"] >= 1  # rebuilt, not duplicated
+        assert len(store.query_templates(category="hammer")) == r["templates"]
+        T = [t.transferability for t in rows]
+        assert T == sorted(T, reverse=True)
+        for t in rows:
+            assert t.optimised and t.seed == 0 and t.functional_label == "handle"
+            assert t.transferability == pytest.approx(-t.q0 + 10 * t.q1 + t.q2)
+            np.testing.assert_array_equal(t.T_part_tcp[:3, :3], t.T_part_tcp_initial[:3, :3])
+
+
+def test_templates_build_without_weights_and_too_few_candidates_fails(tmp_path):
+    home = _make_home(tmp_path / "now", n=2)
+    job_id = jobs.create_job(home, "templates_build", {"category": "hammer", "per_part": 1})
+    with pytest.raises(ValueError, match="weights fit"):
+        jobs.run_job(home, job_id, settings=jobs.JobSettings(workers=0))
+    assert jobs.job_status(home, job_id)["status"] == "failed"
+
+
+def test_cancel_and_bad_kind(tmp_path):
+    home = _make_home(tmp_path / "c", n=2)
+    job_id = jobs.create_job(home, "weights_fit", {})
+    assert jobs.cancel_job(home, job_id)["status"] == "cancelled"
+    assert jobs.run_job(home, job_id)["status"] == "cancelled"
+    with pytest.raises(ValueError, match="unknown job kind"):
+        jobs.create_job(home, "nope", {})
+    with pytest.raises(KeyError):
+        jobs.create_job(home, "evaluate", {"category": "teapot"})
