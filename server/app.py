@@ -20,11 +20,14 @@ from __future__ import annotations
 import html
 import json
 import logging
+import math
 import threading
 from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
@@ -135,6 +138,17 @@ async def _send_json(send, status: int, payload: dict) -> None:
     await send({"type": "http.response.body", "body": body})
 
 
+def _json_safe(value):
+    """``value`` with non-finite floats (which JSON cannot carry) replaced by strings."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
 def _message(exc: BaseException) -> str:
     # KeyError (NotFound) quotes its message; the others print as they are.
     if isinstance(exc, KeyError) and exc.args:
@@ -185,6 +199,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                              (PayloadTooLarge, 413), (ValueError, 422), (Unavailable, 503)):
         app.add_exception_handler(exc_type, handler(status))
 
+    async def invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:
+        # the default handler fails on NaN inputs (not JSON): echo them as strings
+        return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))},
+                            status_code=422)
+
+    app.add_exception_handler(RequestValidationError, invalid_request)
     app.include_router(api_router())
 
     @app.get("/health", tags=["health"])

@@ -1,0 +1,125 @@
+"""Objects: upload (importer checks, limits, nothing half-written), read back, labels."""
+
+import numpy as np
+
+from planner.mesh_io import mesh_from_ply_bytes
+from tests.server.apiutil import box_ply
+
+
+def _upload(api, data: bytes, *, filename="box.ply", role="tutor", **form):
+    form.setdefault("category", "screwdriver")
+    return api.post("/api/v1/objects", role, files={"file": (filename, data)}, data=form)
+
+
+def test_upload_and_read_back(api):
+    data = box_ply()
+    r = _upload(api, data, name="stick")
+    assert r.status_code == 201, r.text
+    obj = r.json()
+    assert obj["name"] == "stick" and obj["category"] == "screwdriver"
+    assert obj["source"] == "imported" and obj["n_faces"] == 12 and obj["status"] == "unsegmented"
+    np.testing.assert_allclose(obj["extents_m"], [0.04, 0.04, 0.3])
+    assert api.get(f"/api/v1/objects/{obj['id']}").json() == obj
+    mesh = api.get(f"/api/v1/objects/{obj['id']}/mesh")
+    assert mesh.headers["content-type"] == "application/octet-stream"
+    v, f = mesh_from_ply_bytes(mesh.content)
+    assert f.shape == (12, 3)
+    np.testing.assert_allclose(v.max(axis=0) - v.min(axis=0), [0.04, 0.04, 0.3])
+    page = api.get("/api/v1/objects", params={"category": "screwdriver"}).json()
+    assert [o["id"] for o in page["items"]] == [obj["id"]] and page["next_offset"] is None
+    assert api.get("/api/v1/objects", params={"category": "chair"}).status_code == 404
+
+
+def test_upload_units_and_default_name(api):
+    r = _upload(api, box_ply((40.0, 40.0, 300.0)), filename="my_tool.ply", units="mm")
+    assert r.status_code == 201, r.text
+    assert r.json()["name"] == "my_tool"
+    np.testing.assert_allclose(r.json()["extents_m"], [0.04, 0.04, 0.3])
+
+
+def test_bad_uploads_store_nothing(api):
+    def n_objects():
+        return api.store.counts()["objects"]
+
+    r = _upload(api, b"ply\nformat ascii 1.0\nelement vertex 3\nend_header\n1 2\n")
+    assert r.status_code == 422 and "box.ply" in r.json()["detail"]
+    r = _upload(api, box_ply((400.0, 400.0, 3000.0)))  # millimetres sent as metres
+    assert r.status_code == 422 and "units" in r.json()["detail"]
+    r = _upload(api, box_ply(), category="chair")
+    assert r.status_code == 422 and "unknown category 'chair'" in r.json()["detail"]
+    r = _upload(api, box_ply(), name="no spaces allowed")
+    assert r.status_code == 422
+    r = _upload(api, box_ply(), units="inch")
+    assert r.status_code == 422
+    r = _upload(api, b"\0" * 300_000)  # above max_upload_bytes = 200 000
+    assert r.status_code == 413 and "larger than" in r.json()["detail"]
+    assert n_objects() == 0
+    assert _upload(api, box_ply(), name="a").status_code == 201
+    r = _upload(api, box_ply(), name="a")
+    assert r.status_code == 409 and "exists" in r.json()["detail"]
+    assert n_objects() == 1
+    assert _upload(api, box_ply(), role="robot").status_code == 403
+
+
+def _segmented(api):
+    oid = _upload(api, box_ply(), name="stick").json()["id"]
+    seg = np.repeat([0, 1, 2], 4)  # 12 faces, 3 segments
+    seg_id = api.store.add_segmentation(
+        oid, segment=seg, sdf=np.full(12, 0.02), params={}, mode="test",
+        parts=[{"name": "handle", "segment_ids": [0, 1]}])
+    return oid, seg_id
+
+
+def test_segmentation_and_parts(api):
+    oid, seg_id = _segmented(api)
+    s = api.get(f"/api/v1/objects/{oid}/segmentation").json()
+    assert s["id"] == seg_id and s["n_segments"] == 3
+    assert s["face_segment"] == [0] * 4 + [1] * 4 + [2] * 4
+    assert s["face_sdf_m"] is None
+    s = api.get(f"/api/v1/objects/{oid}/segmentation", params={"sdf": True}).json()
+    assert s["face_sdf_m"] == [0.02] * 12
+    p = api.get(f"/api/v1/objects/{oid}/parts").json()
+    assert p["version"] == 1 and p["parts"] == [{
+        "name": "handle", "segment_ids": [0, 1], "functional_label": "handle",
+        "grasp_prohibited": False, "tasks": ["use"]}]
+    assert api.get(f"/api/v1/objects/{oid}").json()["status"] == "labelled"
+
+
+def test_label_update_with_versions(api):
+    oid, seg_id = _segmented(api)
+    url = f"/api/v1/objects/{oid}/parts"
+    body = {"version": 1, "parts": [
+        {"name": "handle", "segment_ids": [0]},
+        {"name": "shaft", "segment_ids": [1, 2], "grasp_prohibited": True, "tasks": ["handover"]}]}
+    assert api.put(url, "robot", json=body).status_code == 403
+    r = api.put(url, "tutor", json=body)
+    assert r.status_code == 200, r.text
+    assert r.json()["version"] == 2
+    assert r.json()["parts"][1]["grasp_prohibited"] is True
+    # a second tutor who read version 1 is refused with the current version
+    r = api.put(url, "tutor", json=body)
+    assert r.status_code == 409 and r.json()["current_version"] == 2
+    # bad labels: 422, and nothing changed
+    bad = {"version": 2, "parts": [{"name": "blade", "segment_ids": [0]}]}
+    r = api.put(url, "tutor", json=bad)
+    assert r.status_code == 422 and "'blade' is not a part" in r.json()["detail"]
+    bad = {"version": 2, "parts": [{"name": "handle", "segment_ids": [7]}]}
+    assert api.put(url, "tutor", json=bad).status_code == 422
+    bad = {"version": 2, "parts": [{"name": "handle", "segment_ids": [0],
+                                    "functional_label": "weapon"}]}
+    assert api.put(url, "tutor", json=bad).status_code == 422
+    after = api.get(url).json()
+    assert after["version"] == 2 and [p["name"] for p in after["parts"]] == ["handle", "shaft"]
+
+
+def test_unsegmented_and_missing_objects_404_and_delete(api):
+    oid = _upload(api, box_ply(), name="plain").json()["id"]
+    assert api.get(f"/api/v1/objects/{oid}/segmentation").status_code == 404
+    assert api.get(f"/api/v1/objects/{oid}/parts").status_code == 404
+    assert api.get("/api/v1/objects/999").status_code == 404
+    assert api.get("/api/v1/objects/0").status_code == 422
+    assert api.get("/api/v1/objects/99999999999999999999999").status_code == 422
+    assert api.delete(f"/api/v1/objects/{oid}", "tutor").status_code == 403
+    assert api.delete(f"/api/v1/objects/{oid}", "admin").status_code == 204
+    assert api.get(f"/api/v1/objects/{oid}").status_code == 404
+    assert api.store.counts()["meshes"] == 0

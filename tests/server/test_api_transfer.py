@@ -1,0 +1,186 @@
+"""Transfer: grasps in the robot's frame from primitives and from a mesh; bad input gets 4xx."""
+
+import base64
+import json
+
+import numpy as np
+import pytest
+
+from planner.geometry import matrix_from_pose
+from tests.server.apiutil import S, rot_z, template_row, translation
+
+POSE = {"position": {"x": 1.0, "y": 2.0, "z": 0.5}, "orientation": {"x": 0, "y": 0, "z": S, "w": S}}
+HEAD_C, HANDLE_C = np.array([0.03, 0.0, 0.30]), np.array([0.0, 0.0, 0.12])
+
+
+def _primitives(**extra):
+    return {"kind": "primitives", "parts": [
+        {"part": "head", "type": "box", "centre": dict(zip("xyz", HEAD_C, strict=True)),
+         "size": [0.1, 0.03, 0.03]},
+        {"part": "handle", "type": "cylinder", "centre": dict(zip("xyz", HANDLE_C, strict=True)),
+         "axes": [{"x": 0, "y": 0, "z": 1}, {"x": 1, "y": 0, "z": 0}, {"x": 0, "y": 1, "z": 0}],
+         "size": [0.24, 0.03, 0.03]}], **extra}
+
+
+def _request(**over):
+    body = {"category": "hammer", "hand": "panda", "object": _primitives(), "pose": POSE}
+    body.update(over)
+    return body
+
+
+@pytest.fixture
+def hammer_templates(api):
+    store = api.store
+    oid = store.add_object(name="h0", category="hammer", vertices=np.eye(3), faces=[[0, 1, 2]],
+                           source="imported")
+    (gid,) = store.add_grasps([dict(
+        object_id=oid, part_name="head", hand="panda", T_part_tcp=np.eye(4),
+        joints=[0.011, 0.012], contact_points=np.zeros((2, 3)),
+        contact_normals=[[1, 0, 0], [-1, 0, 0]], epsilon=0.1, force_closure=True)])
+    T_a = translation(0.05, 0.0, 0.0) @ rot_z(np.pi / 2)
+    T_b = translation(0.0, 0.04, 0.0)
+    ids = store.add_templates([
+        template_row("hammer", "handle", 0.90, T_part_tcp=T_a, tasks=["use", "handover"]),
+        template_row("hammer", "head", 0.95, T_part_tcp=T_b, tasks=["use", "handover"],
+                     source_grasp_id=gid),
+        template_row("hammer", "head", 0.40, tasks=["use"]),
+        template_row("hammer", "handle", 0.99, hand="barrett_bh8"),
+    ])
+    return ids, {"handle": T_a, "head": T_b}
+
+
+def test_primitives_give_grasps_in_the_robot_frame(api, hammer_templates):
+    ids, T_pt = hammer_templates
+    r = api.post("/api/v1/transfer", json=_request())
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert out["frame"] == "robot" and out["unmatched_parts"] == [] and out["excluded_parts"] == []
+    assert [g["template_id"] for g in out["grasps"]] == [ids[1], ids[0], ids[2]]
+    assert [g["rank"] for g in out["grasps"]] == [1, 2, 3]
+    T_ro = rot_z(np.pi / 2)
+    T_ro[:3, 3] = [1.0, 2.0, 0.5]
+    for g in out["grasps"][:2]:
+        centre = HEAD_C if g["part"] == "head" else HANDLE_C
+        expect = T_ro @ translation(*centre) @ T_pt[g["part"]]
+        pose = g["pose"]
+        got = matrix_from_pose([pose["position"][k] for k in "xyz"],
+                               [pose["orientation"][k] for k in "xyzw"])
+        np.testing.assert_allclose(got, expect, atol=1e-9)
+    # head grasp at head centre + 4 cm along the object's y, which the robot sees along -x
+    p = out["grasps"][0]["pose"]["position"]
+    np.testing.assert_allclose([p["x"], p["y"], p["z"]], [1.0 - 0.04, 2.0 + 0.03, 0.8], atol=1e-9)
+    # handle template turned 90 deg in the part, object turned 90 deg: 180 deg about z
+    q = out["grasps"][1]["pose"]["orientation"]
+    np.testing.assert_allclose([q["x"], q["y"], q["z"], q["w"]], [0, 0, 1, 0], atol=1e-9)
+    g0, g1 = out["grasps"][:2]
+    assert g0["joints"] == [0.011, 0.012] and g0["joints_source"] == "template_grasp"
+    assert g1["joints"] == [0.04, 0.04] and g1["joints_source"] == "preshape"
+    assert g0["joint_names"] == ["panda_finger_joint1", "panda_finger_joint2"]
+    parts = {p["part"]: p for p in out["parts"]}
+    assert parts["head"]["source"] == "primitive"
+    np.testing.assert_allclose([parts["handle"]["pose"]["position"][k] for k in "xyz"],
+                               [1.0, 2.0, 0.62], atol=1e-9)
+
+
+def test_transfer_rules_task_parts_and_limit(api, hammer_templates):
+    ids, _ = hammer_templates
+    out = api.post("/api/v1/transfer", json=_request(task="handover")).json()
+    assert [g["template_id"] for g in out["grasps"]] == [ids[1]]  # handle left free
+    assert out["excluded_parts"][0]["part"] == "handle"
+    out = api.post("/api/v1/transfer", json=_request(parts=["handle"])).json()
+    assert [g["template_id"] for g in out["grasps"]] == [ids[0]]
+    out = api.post("/api/v1/transfer", json=_request(max_grasps=1)).json()
+    assert [g["template_id"] for g in out["grasps"]] == [ids[1]]
+    one_part = _primitives()
+    one_part["parts"] = one_part["parts"][:1]
+    out = api.post("/api/v1/transfer", json=_request(object=one_part)).json()
+    assert out["unmatched_parts"] == ["handle"] and {g["part"] for g in out["grasps"]} == {"head"}
+    out = api.post("/api/v1/transfer", json=_request(hand="barrett_bh8")).json()
+    assert [g["template_id"] for g in out["grasps"]] == [ids[3]]
+    assert len(out["grasps"][0]["joints"]) == 8
+
+
+def _bad(**over):
+    return _request(**over)
+
+
+@pytest.mark.parametrize("body, words", [
+    (_bad(category="chair"), "unknown category 'chair'"),
+    (_bad(hand="shadow"), "unknown hand 'shadow'"),
+    (_bad(parts=["blade"]), "no part 'blade'"),
+    (_bad(pose={"position": {"x": 0, "y": 0, "z": 0},
+                "orientation": {"x": 0, "y": 0, "z": 1, "w": 1}}), "unit length"),
+    (_bad(pose={"position": {"x": 1e6, "y": 0, "z": 0},
+                "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}), "less than or equal"),
+    (_bad(max_grasps=0), "greater than or equal"),
+    (_bad(object={"kind": "point_cloud"}), "kind"),
+    (_bad(object=_primitives(parts=[])), "at least 1"),
+    (_bad(object={"kind": "primitives", "parts": [
+        {"part": "head", "type": "box", "centre": {"x": 0, "y": 0, "z": 0}, "size": [-1, 1, 1]}]}),
+     "size"),
+    (_bad(object={"kind": "primitives", "parts": [
+        {"part": "head", "type": "box", "centre": {"x": 0, "y": 0, "z": 0}, "size": [1, 1, 1],
+         "axes": [{"x": 1, "y": 0, "z": 0}, {"x": 1, "y": 0, "z": 0}, {"x": 0, "y": 0, "z": 1}]}]}),
+     "orthonormal"),
+    (_bad(object={"kind": "primitives", "parts": [
+        {"part": "head", "type": "box", "centre": {"x": 0, "y": 0, "z": 0}, "size": [1, 1, 1]},
+        {"part": "head", "type": "sphere", "centre": {"x": 0, "y": 0, "z": 0},
+         "size": [1, 1, 1]}]}),
+     "twice"),
+    (_bad(object={"kind": "primitives", "parts": [
+        {"part": "blade", "type": "box", "centre": {"x": 0, "y": 0, "z": 0}, "size": [1, 1, 1]}]}),
+     "no part 'blade'"),
+    (_bad(object={"kind": "mesh", "data_base64": "not base64!"}), "base64"),
+    (_bad(object={"kind": "mesh", "format": "ply",
+                  "data_base64": base64.b64encode(b"ply\nnonsense\n" * 10).decode()}), "object"),
+])
+def test_bad_transfer_requests_get_422_with_a_message(api, body, words):
+    r = api.post("/api/v1/transfer", json=body)
+    assert r.status_code == 422, r.text
+    assert words in json.dumps(r.json()["detail"])
+
+
+def test_nan_pose_is_refused(api):
+    text = json.dumps(_request()).replace('"x": 1.0', '"x": NaN', 1)
+    assert "NaN" in text
+    headers = {**api.headers("robot"), "content-type": "application/json"}
+    r = api.client.post("/api/v1/transfer", content=text, headers=headers)
+    assert r.status_code == 422 and "finite" in r.text
+
+
+def test_oversized_and_unauthorised_transfers(api):
+    big = _request(object={"kind": "mesh", "data_base64": "A" * 300_000})
+    assert api.post("/api/v1/transfer", json=big).status_code == 413
+    assert api.client.post("/api/v1/transfer", json=_request()).status_code == 401
+
+
+def test_mesh_transfer_segments_maps_and_frames_parts(api):
+    """A novel generated hammer: the part frames are the segmented parts' centroids."""
+    from planner import dataset
+    from planner.grasp_planner import part_frame
+
+    (obj,) = dataset.generate_dataset({"hammer": 1}, seed=987, resolution=24)
+    (tid,) = api.store.add_templates([template_row("hammer", "handle", 0.8)])
+    data = base64.b64encode(_ply(obj)).decode()
+    body = _request(object={"kind": "mesh", "format": "ply", "data_base64": data})
+    r = api.post("/api/v1/transfer", json=body)
+    assert r.status_code == 200, r.text
+    out = r.json()
+    parts = {p["part"]: p for p in out["parts"]}
+    assert {"head", "handle"} <= set(parts) and parts["handle"]["source"] == "segmentation"
+    # the handle's frame lies near the ground-truth handle's centroid (robot frame)
+    gt = part_frame(obj.vertices, obj.faces,
+                    np.flatnonzero(obj.face_part == obj.part_names.index("handle")))
+    T_ro = matrix_from_pose([1.0, 2.0, 0.5], [0, 0, S, S])
+    expect = (T_ro @ gt)[:3, 3]
+    got = [parts["handle"]["pose"]["position"][k] for k in "xyz"]
+    np.testing.assert_allclose(got, expect, atol=0.02)
+    (g,) = out["grasps"]  # identity template: the TCP is at the handle frame
+    assert g["template_id"] == tid
+    np.testing.assert_allclose([g["pose"]["position"][k] for k in "xyz"], got, atol=1e-9)
+
+
+def _ply(obj) -> bytes:
+    from planner.mesh_io import mesh_to_ply_bytes
+
+    return mesh_to_ply_bytes(obj.vertices, obj.faces)
