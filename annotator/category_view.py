@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from annotator.proposal import segment_features
-from annotator.scene import SegmentedMesh, legend_html, segment_colors
+from annotator.scene import SegmentedMesh, frame_camera, legend_html, segment_colors
 
 Z_OUTLIER = 0.25
 """Flag a part whose relative height differs from the category median by more."""
@@ -85,6 +85,8 @@ class CategoryView:
                 f"{self.ROOT}/labels/{obj.id}", obj.name,
                 position=tuple(pos + [v[:, 0].mean(), 0.0, v[:, 2].max() + 0.02]),
                 visible=self.visible))
+        if objs and self.visible:
+            frame_camera(self.client, (0.0, -0.1, 0.0), (x, 0.1, 0.3), direction=(0.0, -1.5, 0.5))
         flagged = flag_inconsistent(rows)
         self.legend.content = legend_html(vocab, vocab)
         lines = ["| object | status | parts (height) |", "|---|---|---|"]

@@ -28,7 +28,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from annotator.scene import SegmentedMesh, colorbar_html, segment_colors, value_colors
+from annotator.scene import (
+    SegmentedMesh,
+    colorbar_html,
+    frame_camera,
+    segment_colors,
+    value_colors,
+)
 
 log = logging.getLogger(__name__)
 
@@ -142,9 +148,10 @@ class GraspView:
             self.colorbar = gui.add_html("")
             self.info_md = gui.add_markdown("Click a hand to see its numbers.")
         self.source = "grasps"
-        self.object_dd.on_update(lambda _: self._object_changed())
+        self._syncing = False
+        self.object_dd.on_update(lambda _: None if self._syncing else self._object_changed())
         for h in (self.part_dd, self.hand_dd, self.color_dd, self.max_sl):
-            h.on_update(lambda _: self.show() if self.visible else None)
+            h.on_update(lambda _: self.show() if self.visible and not self._syncing else None)
         self.contacts_cb.on_update(lambda _: self._draw_contacts())
         self.source_bg.on_click(lambda e: self.set_source(e.target.value))
 
@@ -154,24 +161,32 @@ class GraspView:
         t = self.object_dd.value
         return int(t.split(":", 1)[0]) if t and t[0].isdigit() else None
 
-    def set_object(self, object_id: int) -> None:
+    def set_object(self, object_id: int, *, draw: bool = True) -> None:
         objs = self.store.list_objects()
-        self.object_dd.options = [f"{o.id}: {o.name}" for o in objs] or ["(none)"]
-        for o in objs:
-            if o.id == object_id:
-                self.object_dd.value = f"{o.id}: {o.name}"
-        self._object_changed()
+        self._syncing = True
+        try:
+            self.object_dd.options = [f"{o.id}: {o.name}" for o in objs] or ["(none)"]
+            for o in objs:
+                if o.id == object_id:
+                    self.object_dd.value = f"{o.id}: {o.name}"
+        finally:
+            self._syncing = False
+        self._object_changed(draw=draw)
 
-    def _object_changed(self) -> None:
+    def _object_changed(self, *, draw: bool = True) -> None:
         oid = self.object_id
         if oid is None:
             return
         seg = self.store.current_segmentation(oid)
         names = [p.name for p in self.store.list_parts(seg.id)] if seg else []
-        self.part_dd.options = names or ["(none)"]
         with_grasps = [n for n in names if self.store.list_grasps(oid, n)]
-        self.part_dd.value = (with_grasps or names or ["(none)"])[0]
-        if self.visible:
+        self._syncing = True
+        try:
+            self.part_dd.options = names or ["(none)"]
+            self.part_dd.value = (with_grasps or names or ["(none)"])[0]
+        finally:
+            self._syncing = False
+        if self.visible and draw:
             self.show()
 
     def set_source(self, source: str) -> None:
@@ -179,7 +194,11 @@ class GraspView:
         if source not in ("grasps", "templates"):
             raise ValueError("source must be 'grasps' or 'templates'")
         self.source = source
-        self.color_dd.value = "epsilon" if source == "grasps" else "T"
+        self._syncing = True
+        try:
+            self.color_dd.value = "epsilon" if source == "grasps" else "T"
+        finally:
+            self._syncing = False
         self.show()
 
     # -- drawing ---------------------------------------------------------------------
@@ -244,6 +263,8 @@ class GraspView:
             self.object_mesh.show(v, f, seg.face_segment, seg.n_segments,
                                   segment_colors(_part_names(self.store, seg), vocab))
         self.object_mesh.set_visible(self.visible)
+        if self.visible:
+            frame_camera(self.client, v.min(axis=0) - 0.05, v.max(axis=0) + 0.05)
         self.shown = self.collect()
         if not self.shown:
             self.info_md.content = f"No {self.source} for this part and hand."
@@ -314,9 +335,9 @@ class GraspView:
         if visible and not was:
             cur = self.app.current_object.get(self.client.client_id)
             if cur is not None and cur != self.object_id:
-                self.set_object(cur)
+                self.set_object(cur, draw=False)
             elif self.part_dd.value == "(none)":
-                self._object_changed()
+                self._object_changed(draw=False)
             self.show()
         self.object_mesh.set_visible(visible)
         for h in self.hand_handles + self.extra:
@@ -443,6 +464,8 @@ class TransferView:
                 position=tuple(pos + [0.0, 0.0, v[:, 2].max() + 0.05]), visible=self.visible)
             self.meshes += [m, h, lab]
             lines.append(f"| {o.object_name} | {o.outcome} | {o.epsilon:.4f} |")
+        if self.outcomes and self.visible:
+            frame_camera(self.client, (0.0, -0.1, 0.0), (x, 0.1, 0.3), direction=(0.0, -1.5, 0.5))
         n_ok = sum(o.outcome == "success" for o in self.outcomes)
         lines.append(f"\n**{n_ok} / {len(self.outcomes)}** instances succeed "
                      f"(template {template_id}, {t.part_name}, T = {t.transferability:.3f}).")

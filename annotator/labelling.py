@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from annotator.proposal import propose_parts
-from annotator.scene import SegmentedMesh, legend_html, segment_colors
+from annotator.scene import SegmentedMesh, frame_camera, legend_html, segment_colors
 from annotator.state import TOL, EditResult, LabelSession
 from planner.categories import FUNCTIONAL_LABELS
 
@@ -219,12 +219,8 @@ class LabellingView:
     def look_at_object(self) -> None:
         """Point the client's camera at the object from the front-right, above."""
         v = self.session.vertices
-        centre = (v.min(axis=0) + v.max(axis=0)) / 2 + self.mesh.position
-        size = float(np.ptp(v, axis=0).max())
-        cam = self.client.camera
-        cam.look_at = tuple(centre)
-        cam.up_direction = (0.0, 0.0, 1.0)
-        cam.position = tuple(centre + np.array([1.2, -1.6, 0.6]) * size)
+        frame_camera(self.client, v.min(axis=0) + self.mesh.position,
+                     v.max(axis=0) + self.mesh.position)
 
     def reload(self) -> None:
         """Re-read the object from the store (e.g. after another tutor saved)."""

@@ -166,3 +166,15 @@ def colorbar_html(label: str, lo: float, hi: float) -> str:
             f'{label}: {lo:.3g} <span style="display:inline-block;width:8em;height:0.8em;'
             'background:linear-gradient(to right, rgb(235,30,40), rgb(235,220,40), '
             f'rgb(20,220,40))"></span> {hi:.3g}</div>')
+
+
+def frame_camera(client, lo, hi, direction=(0.8, -1.1, 0.45)) -> None:
+    """Point a client's camera at the box ``lo``..``hi`` (world, metres) from ``direction``."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    centre = (lo + hi) / 2
+    size = float((hi - lo).max())
+    cam = client.camera
+    # viser's position setter keeps the view direction and moves look_at along: set it first.
+    cam.up_direction = (0.0, 0.0, 1.0)
+    cam.position = tuple(centre + np.asarray(direction) * size)
+    cam.look_at = tuple(centre)
