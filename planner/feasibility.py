@@ -55,7 +55,7 @@ class FeasibilityParams:
     """The hand must stay this far from scene points at the pre-grasp pose."""
     target_overlap: float = 0.006
     """At the grasp, the hand may overlap the target object's cloud this deep."""
-    table_clearance: float = 0.005
+    table_clearance: float = 0.003
     """Every link below the wrist and the hand stay this far above the support plane."""
     cloud_voxel: float = 0.006
     """Scene points are downsampled to this voxel for collision checks."""
@@ -140,6 +140,7 @@ class ArmModel:
         self.lower = np.array([info[j][8] for j in self.arm_joints])
         self.upper = np.array([info[j][9] for j in self.arm_joints])
         self._hulls = self._collision_hulls()
+        self._hand_vertices_tcp = self._hand_vertices()
         self.scene_points = np.zeros((0, 3))
         self.target_points = np.zeros((0, 3))
         self.plane: tuple[np.ndarray, float] | None = None
@@ -175,6 +176,35 @@ class ArmModel:
         self._spheres = [(v.mean(axis=0), float(np.linalg.norm(v - v.mean(axis=0), axis=1).max()))
                          for _, _, v in out]
         return out
+
+    def _hand_vertices(self) -> np.ndarray:
+        """(K, 3) hull vertices of the open hand and fingers in the TCP frame."""
+        self.set_joints(PANDA_HOME)
+        poses = self._link_com_poses()
+        T_tcp_robot = np.linalg.inv(self.fk(PANDA_HOME))
+        hand = {self.hand_link, *self.finger_joints}
+        out = [v @ (T_tcp_robot @ poses[link])[:3, :3].T + (T_tcp_robot @ poses[link])[:3, 3]
+               for link, _, v in self._hulls if link in hand]
+        return np.concatenate(out)
+
+    def table_prefilter(self, T_robot_tcp: np.ndarray, approach_robot: np.ndarray) -> np.ndarray:
+        """(N,) bool: the open hand clears the support plane at the grasp and pre-grasp.
+
+        A batch test on the hand alone (no IK), so that most poses under or
+        into the table are refused before the costly checks.
+
+        Args:
+            T_robot_tcp: (N, 4, 4) grasp TCP poses. approach_robot: (N, 3) unit.
+        """
+        if self.plane is None:
+            return np.ones(len(T_robot_tcp), dtype=bool)
+        n, off = self.plane
+        v = self._hand_vertices_tcp
+        w = np.einsum("nij,kj->nki", T_robot_tcp[:, :3, :3], v) + T_robot_tcp[:, None, :3, 3]
+        h = w @ n + off  # (N, K)
+        lift = -self.params.pregrasp_distance * (approach_robot @ n)  # pre-grasp height change
+        low = np.minimum(h.min(axis=1), h.min(axis=1) + lift)
+        return low >= self.params.table_clearance
 
     def close(self) -> None:
         """Disconnect the physics client (idempotent)."""
@@ -366,29 +396,53 @@ def first_feasible(arm: ArmModel, T_robot_tcp: np.ndarray, approach_robot: np.nd
                    seed: int = 0) -> tuple[int, list[Feasibility]]:
     """Check grasps in order and stop at the first feasible one.
 
+    Poses whose open hand would be under the support plane (at the grasp or
+    the pre-grasp) are refused in one batch first (:meth:`ArmModel.table_prefilter`).
+
     Args:
         arm: the arm with its scene set (:meth:`ArmModel.set_scene`).
         T_robot_tcp: (N, 4, 4) candidate TCP poses, best first.
         approach_robot: (N, 3) their approach directions.
         flips: rotations (rad) about the approach axis under which the hand is
             symmetric (a parallel jaw: ``(0, pi)``); each is tried in turn.
-        limit: check at most this many candidates.
+        limit: run the full check (IK, collisions) on at most this many poses.
 
     Returns:
         ``(index of the first feasible candidate or -1, one Feasibility per
-        candidate checked)`` (for flips, the last one tried).
+        candidate looked at)`` (for flips, the best one tried).
     """
+    T_robot_tcp = np.asarray(T_robot_tcp, dtype=np.float64)
+    approach_robot = np.asarray(approach_robot, dtype=np.float64)
+    n = len(T_robot_tcp)
+    nan = np.full(PANDA_ARM_JOINTS, np.nan)
+    Rz = []
+    for phi in flips:
+        R = np.eye(4)
+        R[:2, :2] = [[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]]
+        Rz.append(R)
+    poses = T_robot_tcp[:, None] @ np.stack(Rz)[None]  # (N, flips, 4, 4)
+    clear = arm.table_prefilter(poses.reshape(-1, 4, 4),
+                                np.repeat(approach_robot, len(flips), axis=0)).reshape(n, -1)
     out: list[Feasibility] = []
-    n = len(T_robot_tcp) if limit is None else min(limit, len(T_robot_tcp))
+    budget = n * len(flips) if limit is None else int(limit)
     for i in range(n):
         res = None
-        for phi in flips:
-            Rz = np.eye(4)
-            Rz[:2, :2] = [[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]]
-            res = arm.check(T_robot_tcp[i] @ Rz, approach_robot[i], seed=seed + i)
+        for k in range(len(flips)):
+            if not clear[i, k]:
+                if res is None:
+                    res = Feasibility(False, "table_collision", nan, nan, poses[i, k], np.nan)
+                continue
+            if budget <= 0:
+                break
+            budget -= 1
+            res = arm.check(poses[i, k], approach_robot[i], seed=seed + i)
             if res.ok:
                 break
+        if res is None:
+            break
         out.append(res)
         if res.ok:
             return i, out
+        if budget <= 0:
+            break
     return -1, out

@@ -88,6 +88,13 @@ class PartStats:
     on_axis: bool
     n: int
 
+    @property
+    def round(self) -> bool:
+        """Nearly a solid of revolution about the object axis: centred on it, mostly
+        fitted by cylinders, principal axis along ``z`` (a handle, a mug's body)."""
+        return bool(self.on_axis and self.kinds.get("cylinder", 0.0) >= 0.5
+                    and self.mean[3] >= 0.8)
+
 
 @dataclass(frozen=True)
 class CategoryStats:
