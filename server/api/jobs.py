@@ -32,7 +32,12 @@ def _runner():
              responses={422: {"model": ErrorOut}, 503: {"model": ErrorOut}})
 def start_job(body: JobIn, store: StoreDep, _: Tutor) -> JobOut:
     """Start a ``templates_build`` or ``evaluate`` job; poll ``GET /jobs/{id}`` for progress."""
-    job_id = _runner().start_job(store.path, body.kind, dict(body.params))
+    runner = _runner()
+    try:
+        job_id = runner.start_job(store.path, body.kind, dict(body.params))
+    except (KeyError, TypeError) as exc:  # e.g. an unknown category or a list for a number
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        raise ValueError(f"bad {body.kind} params: {message}") from None
     return job_out(store.get_job(job_id))
 
 

@@ -457,7 +457,7 @@ class JobIn(_Model):
 
 
 class JobOut(BaseModel):
-    """A background job and its progress."""
+    """A background job and its progress; ``result`` once it is done."""
 
     id: int
     kind: str
@@ -476,8 +476,8 @@ def job_out(row) -> JobOut:
     return JobOut(
         id=row.id, kind=row.kind, status=row.status, cancel_requested=row.cancel_requested,
         progress_done=row.progress_done, progress_total=row.progress_total, error=row.error,
-        result=row.result, params=row.params, created_at=row.created_at,
-        updated_at=row.updated_at,
+        result=row.result if row.status == "done" else None, params=row.params,
+        created_at=row.created_at, updated_at=row.updated_at,
     )
 
 
