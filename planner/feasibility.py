@@ -97,8 +97,11 @@ class Feasibility:
 def _voxel(points: np.ndarray, size: float) -> np.ndarray:
     if len(points) == 0:
         return points.reshape(0, 3)
-    keys = np.floor(points / size).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    from planner.perception import voxel_index
+
+    inv, _ = voxel_index(points, size)
+    first = np.full(inv.max() + 1, len(points))
+    np.minimum.at(first, inv, np.arange(len(points)))
     return points[np.sort(first)]
 
 

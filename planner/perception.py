@@ -175,6 +175,24 @@ class Scene:
 # -- cleaning -----------------------------------------------------------------------------
 
 
+def voxel_index(points: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel of each point: ``(inverse (N,) int64 into the occupied voxels, voxel
+    coordinates (M, 3) int64)``, voxels in lexicographic order.
+
+    The three cell indices are packed into one int64 so that ``np.unique`` sorts
+    plain integers (``unique(axis=0)`` is ten times slower).
+    """
+    cell = np.floor(points / size).astype(np.int64)
+    lo = cell.min(axis=0)
+    cell -= lo
+    span = cell.max(axis=0) + 1
+    code = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
+    uniq, inv = np.unique(code, return_inverse=True)
+    keys = np.column_stack([uniq // (span[1] * span[2]), (uniq // span[2]) % span[1],
+                            uniq % span[2]])
+    return inv.reshape(-1), keys + lo
+
+
 def clean_cloud(points: np.ndarray, normals: np.ndarray | None = None, *,
                 params: PerceptionParams = PARAMS) -> tuple[np.ndarray, np.ndarray | None, int]:
     """Drop non-finite points and voxel-downsample (one point per occupied voxel: the mean).
@@ -205,9 +223,8 @@ def clean_cloud(points: np.ndarray, normals: np.ndarray | None = None, *,
     n = None if n is None else n[ok]
     if len(p) == 0:
         raise CloudError("empty", "the cloud has no finite points")
-    keys = np.floor(p / params.voxel).astype(np.int64)
-    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
+    inv, _ = voxel_index(p, params.voxel)
+    counts = np.bincount(inv)
     out = np.zeros((len(counts), 3))
     np.add.at(out, inv, p)
     out /= counts[:, None]
@@ -351,9 +368,7 @@ _FORWARD = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in 
 
 def _patches(points: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
     """Voxel-seeded patches: (N,) patch of each point and (E, 2) adjacent patch pairs."""
-    cell = np.floor((points - points.min(axis=0)) / size).astype(np.int64)
-    keys, inv = np.unique(cell, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
+    inv, keys = voxel_index(points - points.min(axis=0), size)
     span = keys.max(axis=0) + 3
     code = ((keys[:, 0] + 1) * span[1] + keys[:, 1] + 1) * span[2] + keys[:, 2] + 1
     order = np.argsort(code)

@@ -391,7 +391,48 @@ class PrimitivesObject(_Model):
     parts: list[Primitive] = Field(min_length=1, max_length=32)
 
 
-PerceivedObject = Annotated[MeshObject | PrimitivesObject, Field(discriminator="kind")]
+MAX_CLOUD_POINTS = 500_000
+"""Most points a cloud may send as JSON arrays (upload larger ones as a PLY file)."""
+
+CloudRows = Annotated[list[tuple[float, float, float]], Field(max_length=MAX_CLOUD_POINTS)]
+
+
+class CloudObject(_Model):
+    """The perceived scene as one depth view's point cloud, in the frame ``pose`` places.
+
+    Give ``points`` as ``[x, y, z]`` rows in metres (NaN rows are dropped) or a
+    PLY file (vertices; binary or ASCII), base64-encoded, in ``data_base64``.
+    ``normals`` (rows like ``points``), the sensor ``viewpoint`` and the ``up``
+    direction are optional, in the cloud's frame. The object is found on its
+    support surface, segmented, and matched to the category's parts.
+    """
+
+    kind: Literal["cloud"]
+    points: CloudRows | None = None
+    normals: CloudRows | None = None
+    data_base64: str | None = Field(default=None, min_length=4)
+    viewpoint: Vector3 | None = None
+    up: Vector3 | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self) -> CloudObject:
+        if (self.points is None) == (self.data_base64 is None):
+            raise ValueError("give the cloud as either points or data_base64 (a PLY file)")
+        if self.normals is not None and (self.points is None
+                                         or len(self.normals) != len(self.points)):
+            raise ValueError("normals need one row per point")
+        if self.points is not None:
+            a = np.asarray(self.points, dtype=np.float64).reshape(-1, 3)
+            if (np.abs(a[np.isfinite(a)]) > MAX_COORD_M).any():
+                raise ValueError(f"point coordinates must be within +-{MAX_COORD_M} m")
+        return self
+
+    def data(self) -> bytes:
+        return MeshObject.data(self)  # same base64 rules
+
+
+PerceivedObject = Annotated[MeshObject | PrimitivesObject | CloudObject,
+                            Field(discriminator="kind")]
 """What the robot saw; new kinds (e.g. point clouds) join this union with their own ``kind``."""
 
 
@@ -402,10 +443,18 @@ class TransferRequest(_Model):
     hand: Name
     task: Name | None = None
     object: PerceivedObject
-    pose: Pose = Field(description="the object's canonical frame in the robot's frame")
+    pose: Pose | None = Field(
+        default=None, description="the object's canonical frame in the robot's frame (a "
+        "cloud: the cloud's frame in the robot's frame, default the identity)")
     parts: list[Name] | None = Field(default=None, max_length=16,
                                      description="only these parts (default: all allowed)")
     max_grasps: int = Field(default=10, ge=1, le=200)
+
+    @model_validator(mode="after")
+    def _pose_given(self) -> TransferRequest:
+        if self.pose is None and not isinstance(self.object, CloudObject):
+            raise ValueError("pose is required for a mesh or primitives object")
+        return self
 
 
 class TransferGrasp(BaseModel):
@@ -419,6 +468,12 @@ class TransferGrasp(BaseModel):
     joints: list[float]
     joint_names: list[str]
     joints_source: Literal["template_grasp", "preshape"]
+    feasible: bool | None = Field(default=None, description="cloud: the arm reaches it "
+                                  "without collision (None: not checked)")
+    reason: str | None = Field(default=None, description="cloud: why it is not feasible")
+    arm_joints: list[float] | None = Field(default=None, description="cloud: Panda arm "
+                                           "joints at the grasp (rad), if feasible")
+    pregrasp_arm_joints: list[float] | None = None
 
 
 class TransferPart(BaseModel):
@@ -441,6 +496,25 @@ class TransferResponse(BaseModel):
     parts: list[TransferPart]
     unmatched_parts: list[str]
     excluded_parts: list[ExcludedPart]
+    chosen: int | None = Field(default=None, description="cloud: rank of the first "
+                               "feasible grasp (None: none)")
+    failure: str | None = Field(default=None, description="cloud: perception, matching, "
+                                "no_templates or no_feasible_grasp when no grasp is chosen")
+    message: str | None = None
+    primitives: list[FittedPrimitive] | None = Field(default=None, description="cloud: the "
+                                                     "primitive fitted to each segment")
+
+
+class FittedPrimitive(BaseModel):
+    """A primitive fitted to a segment of the perceived cloud, robot frame."""
+
+    segment: int
+    part: str | None
+    type: Literal["cylinder", "box", "sphere"]
+    centre: Vector3
+    axes: list[Vector3]
+    size: list[float]
+    residual: float
 
 
 # -- jobs ---------------------------------------------------------------------

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import heapq
 import json
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 from fastapi import APIRouter, File, Form, UploadFile
@@ -31,7 +31,9 @@ from server.api.deps import (
     Unavailable,
 )
 from server.api.models import (
+    CloudObject,
     ErrorOut,
+    FittedPrimitive,
     MeshFormat,
     MeshObject,
     PrimitivesObject,
@@ -40,6 +42,7 @@ from server.api.models import (
     TransferRequest,
     TransferResponse,
     Units,
+    Vector3,
     pose_out,
 )
 from server.api.templates import allowed_parts, category_or_422
@@ -114,6 +117,8 @@ def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None
         raise ValueError(f"{cat.name!r} has no part {unknown[0]!r} (parts: "
                          f"{', '.join(cat.part_names)})")
     wanted = [p for p in wanted if p in allowed]
+    if isinstance(req.object, CloudObject):
+        return run_cloud_transfer(store, settings, req, hand, wanted, excluded, mesh_bytes)
     T_robot_object = req.pose.matrix()
 
     if isinstance(req.object, MeshObject):
@@ -163,6 +168,75 @@ def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None
     )
 
 
+def read_cloud_ply(data: bytes) -> np.ndarray:
+    """(N, 3) float64 vertices of a PLY file (a point cloud, or a mesh's vertices)."""
+    import io
+
+    import trimesh
+
+    try:
+        geom = trimesh.load(io.BytesIO(data), file_type="ply", process=False)
+        pts = np.asarray(geom.vertices, dtype=np.float64).reshape(-1, 3)
+    except Exception as exc:  # noqa: BLE001 - any parse failure is the client's file
+        raise ValueError(f"object.data_base64 is not a readable PLY point cloud: {exc}") from None
+    return pts
+
+
+def run_cloud_transfer(store, settings, req: TransferRequest, hand, wanted: list[str],
+                       excluded: list, cloud_bytes: bytes | None) -> TransferResponse:
+    """A cloud request: perceive, match, rank the templates and check them on the Panda arm
+    (:func:`server.online.transfer_from_cloud`); the first feasible grasp is ``chosen``."""
+    from server import online
+
+    obj = req.object
+    T_robot_cloud = np.eye(4) if req.pose is None else req.pose.matrix()
+    if obj.points is not None:
+        pts = np.asarray(obj.points, dtype=np.float64).reshape(-1, 3)
+        nrm = None if obj.normals is None else np.asarray(obj.normals, np.float64).reshape(-1, 3)
+    else:
+        data = obj.data() if cloud_bytes is None else cloud_bytes
+        if len(data) > settings.max_upload_bytes:
+            raise PayloadTooLarge(f"cloud larger than {settings.max_upload_bytes} bytes")
+        pts, nrm = read_cloud_ply(data), None
+    R, t = T_robot_cloud[:3, :3], T_robot_cloud[:3, 3]
+    pts = pts @ R.T + t
+    nrm = None if nrm is None else nrm @ R.T
+    view = None if obj.viewpoint is None else R @ obj.viewpoint.array() + t
+    up = None if obj.up is None else R @ obj.up.array()
+    if not wanted:
+        raise ValueError("no part of the category may be grasped for this task")
+    res = online.transfer_from_cloud(
+        store, pts, nrm, category=req.category, task=req.task, hand=hand.name, parts=wanted,
+        viewpoint=view, up=up, max_grasps=req.max_grasps, check=hand.name == "panda")
+    joint_names = list(hand.joint_names)
+    grasps = [TransferGrasp(
+        rank=g.rank, template_id=g.template_id, part=g.part,
+        transferability=g.transferability, pose=pose_out(g.T_robot_tcp),
+        joints=hand.preshape.tolist(), joint_names=joint_names, joints_source="preshape",
+        feasible=g.feasible, reason=g.reason or None,
+        arm_joints=None if g.q_grasp is None else g.q_grasp.tolist(),
+        pregrasp_arm_joints=None if g.q_pregrasp is None else g.q_pregrasp.tolist())
+        for g in res.grasps[:max(req.max_grasps, res.chosen + 1)]]
+    m = res.match
+    parts = [] if m is None else [
+        TransferPart(part=p.part, source="cloud", pose=pose_out(p.T_robot_part),
+                     n_faces=None) for p in m.parts.values()]
+    prims = None
+    if res.scene is not None and res.object_index >= 0:
+        names = m.segment_part if m is not None else ()
+        prims = [FittedPrimitive(
+            segment=k, part=names[k] if k < len(names) else None, type=pr.kind,
+            centre=Vector3(x=pr.center[0], y=pr.center[1], z=pr.center[2]),
+            axes=[Vector3(x=a[0], y=a[1], z=a[2]) for a in pr.axes.T],
+            size=pr.size.tolist(), residual=pr.residual)
+            for k, pr in enumerate(res.scene.objects[res.object_index].primitives)]
+    return TransferResponse(
+        category=req.category, hand=hand.name, task=req.task, grasps=grasps, parts=parts,
+        unmatched_parts=[p for p in wanted if m is None or p not in m.parts],
+        excluded_parts=excluded, chosen=None if res.chosen < 0 else res.chosen + 1,
+        failure=res.failure or None, message=res.message, primitives=prims)
+
+
 def _source_joints(store, grasp_id: int | None, cache: dict, n_joints: int) -> np.ndarray | None:
     """Closed-hand joints of the grasp a template was planned from (None if unknown)."""
     if grasp_id is None:
@@ -195,15 +269,22 @@ def transfer_upload(
                     "pose, parts, max_grasps)")],
     format: Annotated[MeshFormat, Form()] = "ply",
     units: Annotated[Units, Form()] = "m",
+    kind: Annotated[Literal["mesh", "cloud"], Form(
+        description="what the file is: a mesh (object frame) or a PLY point cloud")] = "mesh",
 ) -> TransferResponse:
-    """As ``POST /transfer`` with the mesh as a multipart file upload."""
+    """As ``POST /transfer`` with the mesh or point cloud as a multipart file upload."""
     try:
         meta = json.loads(request)
     except json.JSONDecodeError as exc:
         raise ValueError(f"request is not valid JSON: {exc}") from None
     if not isinstance(meta, dict):
         raise ValueError("request must be a JSON object")
-    meta["object"] = {"kind": "mesh", "format": format, "units": units, "data_base64": "AAAA"}
+    if kind == "cloud":
+        meta["object"] = {**(meta.get("object") or {}), "kind": "cloud", "data_base64": "AAAA"}
+        meta["object"].pop("points", None)
+    else:
+        meta["object"] = {"kind": "mesh", "format": format, "units": units,
+                          "data_base64": "AAAA"}
     try:
         req = TransferRequest.model_validate(meta)
     except ValidationError as exc:
