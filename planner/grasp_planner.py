@@ -81,8 +81,8 @@ class PlannerTolerances:
     """A closing query looks this many of the largest finger steps ahead."""
     max_approach_queries: int = 40
     """Approach queries before a grazing approach is taken as touching."""
-    penetration: float = 1e-4
-    """Overlap a link may show and still count as not penetrating."""
+    penetration: float = 1e-5
+    """Overlap a link may show and still count as not penetrating (numerical slack)."""
     close_margin: float = 2e-4
     """Clearance conservative advancement keeps while skipping closing steps."""
     bisections: int = 3
@@ -341,7 +341,8 @@ def _approach(sim: GraspSim, T_start: np.ndarray, direction: np.ndarray, length:
     for _ in range(tol.max_approach_queries):
         rem = length - s
         if rem <= 0.0:
-            return _shifted(T_start, direction * length), False
+            sim.set_hand(_shifted(T_start, direction * length))
+            return sim.T_obj_tcp, False
         sim.set_hand(_shifted(T_start, direction * s))
         reach = min(rem, tol.query_range)
         d = float(sim.link_clearance(reach + tol.approach_clearance).min())

@@ -50,6 +50,11 @@ class SimTolerances:
     """Upper bound of contact samples per link (large links are sampled more coarsely)."""
     ray_back: float = 0.002
     """Contact rays start this far behind the link surface (catches slight overlap)."""
+    urdf_mesh_margin: float = 0.001
+    """Collision margin pybullet's URDF loader gives convex mesh links (its
+    ``gUrdfDefaultCollisionMargin``). The link's shape sits in a compound shape, so
+    ``changeDynamics(collisionMargin=0)`` does not reach it; the distances of such
+    links are corrected by this amount instead (measured: 1.0 mm)."""
 
 
 TOL = SimTolerances()
@@ -167,8 +172,9 @@ class GraspSim:
             self.hand_id = pb.loadURDF(
                 str(hand.urdf), useFixedBase=True,
                 flags=pb.URDF_USE_IMPLICIT_CYLINDER, physicsClientId=self._cid)
-            # Exact distances: by default pybullet pads convex shapes and the mesh with
-            # collision margins (1-2 mm measured here), which would stop fingers short.
+            # Exact distances: by default pybullet pads shapes with collision margins
+            # (1 mm each measured here), which would stop fingers short. This reaches
+            # the object; URDF mesh links are corrected in closest().
             for link in range(-1, pb.getNumJoints(self.hand_id, physicsClientId=self._cid)):
                 pb.changeDynamics(self.hand_id, link, collisionMargin=0.0,
                                   physicsClientId=self._cid)
@@ -207,11 +213,13 @@ class GraspSim:
         rng = np.random.default_rng(0)  # fixed: the samples are part of the hand model
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []
         self._vertices: list[np.ndarray] = []
+        self._margin = np.zeros(n + 1)
         for link in range(-1, n):
-            meshes = [
-                _shape_mesh(s, self._T_link_com[link + 1] @ pose_from_pb(s[5], s[6]))
-                for s in pb.getCollisionShapeData(hid, link, physicsClientId=cid)
-            ]
+            shapes = pb.getCollisionShapeData(hid, link, physicsClientId=cid)
+            if shapes and all(s[2] == pb.GEOM_MESH for s in shapes):
+                self._margin[link + 1] = TOL.urdf_mesh_margin
+            meshes = [_shape_mesh(s, self._T_link_com[link + 1] @ pose_from_pb(s[5], s[6]))
+                      for s in shapes]
             if not meshes:
                 self._samples.append((np.zeros((0, 3)), np.zeros((0, 3))))
                 self._vertices.append(np.zeros((0, 3)))
@@ -381,7 +389,8 @@ class GraspSim:
         """All hand-link / object point pairs closer than ``distance`` metres.
 
         One pybullet ``getClosestPoints`` query (counted in :attr:`queries`).
-        A concave object reports one pair per nearby triangle.
+        A concave object reports one pair per nearby triangle. Distances of
+        URDF mesh links are corrected for pybullet's margin (``TOL.urdf_mesh_margin``).
         """
         self.queries += 1
         res = self._pb.getClosestPoints(self.hand_id, self.object_id, float(distance),
@@ -391,12 +400,19 @@ class GraspSim:
             return ClosestPoints(np.zeros(0, dtype=np.int64), np.zeros(0), z, z, z)
         # pybullet tuple layout: 3 linkIndexA, 5 positionOnA, 6 positionOnB,
         # 7 contactNormalOnB (B -> A), 8 contactDistance.
+        link = np.fromiter((r[3] for r in res), dtype=np.int64, count=len(res))
+        margin = self._margin[link + 1]
+        dist = np.fromiter((r[8] for r in res), dtype=np.float64, count=len(res)) + margin
+        normal = np.array([r[7] for r in res], dtype=np.float64)
+        keep = dist < distance
         return ClosestPoints(
-            link=np.fromiter((r[3] for r in res), dtype=np.int64, count=len(res)),
-            distance=np.fromiter((r[8] for r in res), dtype=np.float64, count=len(res)),
-            point_hand=np.array([r[5] for r in res], dtype=np.float64),
-            point_object=np.array([r[6] for r in res], dtype=np.float64),
-            normal=np.array([r[7] for r in res], dtype=np.float64),
+            link=link[keep],
+            distance=dist[keep],
+            # pybullet's point on A lies on the padded surface; move it back by the margin.
+            point_hand=(np.array([r[5] for r in res], dtype=np.float64)
+                        - margin[:, None] * normal)[keep],
+            point_object=np.array([r[6] for r in res], dtype=np.float64)[keep],
+            normal=normal[keep],
         )
 
     def link_clearance(self, distance: float) -> np.ndarray:

@@ -1,6 +1,7 @@
 <?xml version="1.0"?>
 <!-- A Barrett BH8-like three-finger hand modelled for PartGrasp from primitives (boxes and a
-     cylinder), Apache-2.0 like the project. Dimensions follow the BH8-280 kinematics: palm
+     32-sided cylinder, stored as small OBJ meshes: pybullet's box-vs-triangle distances
+     were off by up to 0.6 mm here, its convex-hull ones by 0.01 mm), Apache-2.0 like the project. Dimensions follow the BH8-280 kinematics: palm
      0.084 m across, finger pivots 0.025 m off the palm axis, 0.04 m knuckle offset, 0.070 m
      proximal and 0.056 m distal links, proximal 0..140 deg, distal 0..48 deg (coupled about
      1:3 in bh8.json), spread 0..180 deg on fingers 1 and 2 (f2 mirrors f1). Frames: the
@@ -11,23 +12,23 @@
   <material name="bh_light"><color rgba="0.75 0.75 0.78 1"/></material>
   <link name="bh_palm">
     <inertial><origin xyz="0 0 0.03"/><mass value="0.8"/><inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial>
-    <visual><origin xyz="0 0 0.03"/><geometry><cylinder radius="0.042" length="0.06"/></geometry><material name="bh_dark"/></visual>
-    <collision><origin xyz="0 0 0.03"/><geometry><cylinder radius="0.042" length="0.06"/></geometry></collision>
+    <visual><origin xyz="0 0 0.03"/><geometry><mesh filename="meshes/palm.obj"/></geometry><material name="bh_dark"/></visual>
+    <collision><origin xyz="0 0 0.03"/><geometry><mesh filename="meshes/palm.obj"/></geometry></collision>
   </link>
   <link name="bh_f1_knuckle">
     <inertial><origin xyz="0.02 0 0.01"/><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0.02 0 0.01"/><geometry><box size="0.05 0.025 0.02"/></geometry><material name="bh_dark"/></visual>
-    <collision><origin xyz="0.02 0 0.01"/><geometry><box size="0.05 0.025 0.02"/></geometry></collision>
+    <visual><origin xyz="0.02 0 0.01"/><geometry><mesh filename="meshes/knuckle.obj"/></geometry><material name="bh_dark"/></visual>
+    <collision><origin xyz="0.02 0 0.01"/><geometry><mesh filename="meshes/knuckle.obj"/></geometry></collision>
   </link>
   <link name="bh_f1_proximal">
     <inertial><origin xyz="0 0 0.035"/><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0 0 0.035"/><geometry><box size="0.02 0.025 0.07"/></geometry><material name="bh_light"/></visual>
-    <collision><origin xyz="0 0 0.035"/><geometry><box size="0.02 0.025 0.07"/></geometry></collision>
+    <visual><origin xyz="0 0 0.035"/><geometry><mesh filename="meshes/proximal.obj"/></geometry><material name="bh_light"/></visual>
+    <collision><origin xyz="0 0 0.035"/><geometry><mesh filename="meshes/proximal.obj"/></geometry></collision>
   </link>
   <link name="bh_f1_distal">
     <inertial><origin xyz="0 0 0.028"/><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0 0 0.028"/><geometry><box size="0.018 0.022 0.056"/></geometry><material name="bh_light"/></visual>
-    <collision><origin xyz="0 0 0.028"/><geometry><box size="0.018 0.022 0.056"/></geometry></collision>
+    <visual><origin xyz="0 0 0.028"/><geometry><mesh filename="meshes/distal.obj"/></geometry><material name="bh_light"/></visual>
+    <collision><origin xyz="0 0 0.028"/><geometry><mesh filename="meshes/distal.obj"/></geometry></collision>
   </link>
   <joint name="bh_f1_spread_joint" type="revolute">
     <parent link="bh_palm"/><child link="bh_f1_knuckle"/>
@@ -46,18 +47,18 @@
   </joint>
   <link name="bh_f2_knuckle">
     <inertial><origin xyz="0.02 0 0.01"/><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0.02 0 0.01"/><geometry><box size="0.05 0.025 0.02"/></geometry><material name="bh_dark"/></visual>
-    <collision><origin xyz="0.02 0 0.01"/><geometry><box size="0.05 0.025 0.02"/></geometry></collision>
+    <visual><origin xyz="0.02 0 0.01"/><geometry><mesh filename="meshes/knuckle.obj"/></geometry><material name="bh_dark"/></visual>
+    <collision><origin xyz="0.02 0 0.01"/><geometry><mesh filename="meshes/knuckle.obj"/></geometry></collision>
   </link>
   <link name="bh_f2_proximal">
     <inertial><origin xyz="0 0 0.035"/><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0 0 0.035"/><geometry><box size="0.02 0.025 0.07"/></geometry><material name="bh_light"/></visual>
-    <collision><origin xyz="0 0 0.035"/><geometry><box size="0.02 0.025 0.07"/></geometry></collision>
+    <visual><origin xyz="0 0 0.035"/><geometry><mesh filename="meshes/proximal.obj"/></geometry><material name="bh_light"/></visual>
+    <collision><origin xyz="0 0 0.035"/><geometry><mesh filename="meshes/proximal.obj"/></geometry></collision>
   </link>
   <link name="bh_f2_distal">
     <inertial><origin xyz="0 0 0.028"/><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0 0 0.028"/><geometry><box size="0.018 0.022 0.056"/></geometry><material name="bh_light"/></visual>
-    <collision><origin xyz="0 0 0.028"/><geometry><box size="0.018 0.022 0.056"/></geometry></collision>
+    <visual><origin xyz="0 0 0.028"/><geometry><mesh filename="meshes/distal.obj"/></geometry><material name="bh_light"/></visual>
+    <collision><origin xyz="0 0 0.028"/><geometry><mesh filename="meshes/distal.obj"/></geometry></collision>
   </link>
   <joint name="bh_f2_spread_joint" type="revolute">
     <parent link="bh_palm"/><child link="bh_f2_knuckle"/>
@@ -76,18 +77,18 @@
   </joint>
   <link name="bh_f3_knuckle">
     <inertial><origin xyz="0.02 0 0.01"/><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0.02 0 0.01"/><geometry><box size="0.05 0.025 0.02"/></geometry><material name="bh_dark"/></visual>
-    <collision><origin xyz="0.02 0 0.01"/><geometry><box size="0.05 0.025 0.02"/></geometry></collision>
+    <visual><origin xyz="0.02 0 0.01"/><geometry><mesh filename="meshes/knuckle.obj"/></geometry><material name="bh_dark"/></visual>
+    <collision><origin xyz="0.02 0 0.01"/><geometry><mesh filename="meshes/knuckle.obj"/></geometry></collision>
   </link>
   <link name="bh_f3_proximal">
     <inertial><origin xyz="0 0 0.035"/><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0 0 0.035"/><geometry><box size="0.02 0.025 0.07"/></geometry><material name="bh_light"/></visual>
-    <collision><origin xyz="0 0 0.035"/><geometry><box size="0.02 0.025 0.07"/></geometry></collision>
+    <visual><origin xyz="0 0 0.035"/><geometry><mesh filename="meshes/proximal.obj"/></geometry><material name="bh_light"/></visual>
+    <collision><origin xyz="0 0 0.035"/><geometry><mesh filename="meshes/proximal.obj"/></geometry></collision>
   </link>
   <link name="bh_f3_distal">
     <inertial><origin xyz="0 0 0.028"/><mass value="0.05"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>
-    <visual><origin xyz="0 0 0.028"/><geometry><box size="0.018 0.022 0.056"/></geometry><material name="bh_light"/></visual>
-    <collision><origin xyz="0 0 0.028"/><geometry><box size="0.018 0.022 0.056"/></geometry></collision>
+    <visual><origin xyz="0 0 0.028"/><geometry><mesh filename="meshes/distal.obj"/></geometry><material name="bh_light"/></visual>
+    <collision><origin xyz="0 0 0.028"/><geometry><mesh filename="meshes/distal.obj"/></geometry></collision>
   </link>
   <joint name="bh_f3_base_joint" type="fixed">
     <parent link="bh_palm"/><child link="bh_f3_knuckle"/>
