@@ -395,8 +395,8 @@ class ArmModel:
 
 
 def first_feasible(arm: ArmModel, T_robot_tcp: np.ndarray, approach_robot: np.ndarray, *,
-                   flips: tuple[float, ...] = (0.0,), limit: int | None = None,
-                   seed: int = 0) -> tuple[int, list[Feasibility]]:
+                   flips: tuple[float, ...] = (0.0,), retreats: tuple[float, ...] = (0.0,),
+                   limit: int | None = None, seed: int = 0) -> tuple[int, list[Feasibility]]:
     """Check grasps in order and stop at the first feasible one.
 
     Poses whose open hand would be under the support plane (at the grasp or
@@ -408,6 +408,9 @@ def first_feasible(arm: ArmModel, T_robot_tcp: np.ndarray, approach_robot: np.nd
         approach_robot: (N, 3) their approach directions.
         flips: rotations (rad) about the approach axis under which the hand is
             symmetric (a parallel jaw: ``(0, pi)``); each is tried in turn.
+        retreats: distances (m) the TCP may be backed off along the approach when
+            the grasp itself does not fit (fingertips in the table under a flat
+            part); each is tried in turn, after the flips.
         limit: run the full check (IK, collisions) on at most this many poses.
 
     Returns:
@@ -418,19 +421,23 @@ def first_feasible(arm: ArmModel, T_robot_tcp: np.ndarray, approach_robot: np.nd
     approach_robot = np.asarray(approach_robot, dtype=np.float64)
     n = len(T_robot_tcp)
     nan = np.full(PANDA_ARM_JOINTS, np.nan)
-    Rz = []
-    for phi in flips:
-        R = np.eye(4)
-        R[:2, :2] = [[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]]
-        Rz.append(R)
-    poses = T_robot_tcp[:, None] @ np.stack(Rz)[None]  # (N, flips, 4, 4)
+    Rz, back = [], []
+    for d in retreats:
+        for phi in flips:
+            R = np.eye(4)
+            R[:2, :2] = [[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]]
+            Rz.append(R)
+            back.append(d)
+    poses = T_robot_tcp[:, None] @ np.stack(Rz)[None]  # (N, variants, 4, 4)
+    poses[:, :, :3, 3] -= np.asarray(back)[None, :, None] * approach_robot[:, None, :]
+    nv = len(Rz)
     clear = arm.table_prefilter(poses.reshape(-1, 4, 4),
-                                np.repeat(approach_robot, len(flips), axis=0)).reshape(n, -1)
+                                np.repeat(approach_robot, nv, axis=0)).reshape(n, -1)
     out: list[Feasibility] = []
     budget = n * len(flips) if limit is None else int(limit)
     for i in range(n):
         res = None
-        for k in range(len(flips)):
+        for k in range(nv):
             if not clear[i, k]:
                 if res is None:
                     res = Feasibility(False, "table_collision", nan, nan, poses[i, k], np.nan)

@@ -351,7 +351,11 @@ def _hypotheses(points: np.ndarray, plane: Plane, params: MatchingParams) -> lis
         np.minimum.at(lo_l, b, loc[:, 1])
         np.maximum.at(hi_l, b, loc[:, 1])
         ok = np.bincount(b, minlength=nb) >= 5
-        ht = float(np.median((top - (hi_l - lo_l) / 2)[ok])) if ok.any() else 0.0
+        # a section resting on the plane has its centre at half its top's height; one
+        # lifted off it (a handle propped up by a head) is better given by its width
+        floor = -float(c @ up + plane.offset)  # the plane's height in these coordinates
+        est = np.maximum(top - (hi_l - lo_l) / 2, (top + floor) / 2)
+        ht = float(np.median(est[ok])) if ok.any() else 0.0
         origin = c + R @ np.array([ht, lat, z_lo])
         out.append(_Hypothesis("lying", R, origin, float(z_hi - z_lo)))
     centre, _, _ = _trimmed_cylinder(points, up)

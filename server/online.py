@@ -42,6 +42,11 @@ FAILURES = ("perception", "matching", "no_templates", "no_feasible_grasp")
 
 HANDOVER_TASK = "handover"
 
+RETREATS = (0.0, 0.004, 0.008)
+"""How far (m) a grasp may be backed off along its approach to clear the table: a
+parallel jaw grasping a flat-lying handle at its axis would put its fingertips in
+the table, a few millimetres higher it still closes on the handle."""
+
 
 @dataclass(frozen=True, eq=False)
 class RankedGrasp:
@@ -297,7 +302,8 @@ def transfer_from_cloud(store: Store, points: np.ndarray, normals: np.ndarray | 
         arm.set_scene(scene.scene_points, target, (scene.plane.normal, scene.plane.offset))
         approach = T_robot_tcp[:, :3, :3] @ hand_d.approach_tcp
         first, checked = feasibility.first_feasible(
-            arm, T_robot_tcp, approach, flips=(0.0, np.pi), limit=max_checks, seed=seed)
+            arm, T_robot_tcp, approach, flips=(0.0, np.pi), retreats=RETREATS,
+            limit=max_checks, seed=seed)
     finally:
         if own:
             arm.close()
