@@ -103,7 +103,8 @@ class SegmentedMesh:
     def _add(self, k: int, v: np.ndarray, f: np.ndarray, color) -> object:
         h = self.scene.add_mesh_simple(
             f"{self.root}/seg/{k}", v, f, color=tuple(int(c) for c in color),
-            position=tuple(self.position), side="double", opacity=self.opacity)
+            position=tuple(self.position), side="double", opacity=self.opacity,
+            cast_shadow=False, receive_shadow=False)  # shadows double the software frame time
         if self.on_click is not None:
             h.on_click(lambda event, k=k: self.on_click(k, event))
         if self.on_drag is not None:
