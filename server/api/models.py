@@ -82,16 +82,28 @@ class Pose(_Model):
         return matrix_from_pose(self.position.array(), self.orientation.array())
 
 
-def pose_out(T: np.ndarray) -> Pose:
-    """The ``Pose`` of a (4, 4) rigid transform (quaternion with ``w >= 0``)."""
+def poses_out(T: np.ndarray) -> list[Pose]:
+    """The ``Pose`` of each of (N, 4, 4) rigid transforms (quaternions with ``w >= 0``).
+
+    One vectorised conversion for the batch: the hot routes return pages of poses.
+    """
     from planner.geometry import pose_from_matrix
 
-    p, q = pose_from_matrix(np.asarray(T, dtype=np.float64))
-    return Pose.model_construct(
-        position=Vector3.model_construct(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-        orientation=Quaternion.model_construct(
-            x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
-    )
+    T = np.asarray(T, dtype=np.float64).reshape(-1, 4, 4)
+    if not len(T):
+        return []
+    p, q = pose_from_matrix(T)
+    return [
+        Pose.model_construct(
+            position=Vector3.model_construct(x=pi[0], y=pi[1], z=pi[2]),
+            orientation=Quaternion.model_construct(x=qi[0], y=qi[1], z=qi[2], w=qi[3]))
+        for pi, qi in zip(p.tolist(), q.tolist(), strict=True)
+    ]
+
+
+def pose_out(T: np.ndarray) -> Pose:
+    """The ``Pose`` of one (4, 4) rigid transform."""
+    return poses_out(T)[0]
 
 
 # -- errors -------------------------------------------------------------------
@@ -302,14 +314,22 @@ class TemplateOut(BaseModel):
     source_grasp_id: int | None
 
 
-def template_out(row) -> TemplateOut:
+def templates_out(rows) -> list[TemplateOut]:
+    """``TemplateOut`` of ``db.rows.TemplateRow`` s, their poses converted in one batch."""
+    rows = list(rows)
+    poses = poses_out(np.stack([r.T_part_tcp for r in rows])) if rows else []
+    return [template_out(r, pose) for r, pose in zip(rows, poses, strict=True)]
+
+
+def template_out(row, pose: Pose | None = None) -> TemplateOut:
     return TemplateOut(
         id=row.id, category=row.category, part=row.part_name,
         functional_label=row.functional_label, tasks=list(row.tasks), hand=row.hand,
         transferability=float(row.transferability), q0_collision_rate=float(row.q0),
         q1_mean_epsilon=float(row.q1), q2_force_closure_rate=float(row.q2),
         sc_success_rate=float(row.sc), optimised=row.optimised,
-        pose_in_part=pose_out(row.T_part_tcp), source_grasp_id=row.source_grasp_id,
+        pose_in_part=pose if pose is not None else pose_out(row.T_part_tcp),
+        source_grasp_id=row.source_grasp_id,
     )
 
 

@@ -15,11 +15,11 @@ from __future__ import annotations
 import heapq
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Query, Response
 
 from db import NotFound
 from server.api.deps import AUTH_RESPONSES, Robot, StoreDep
-from server.api.models import MAX_PAGE, ErrorOut, ExcludedPart, TemplatePage, template_out
+from server.api.models import MAX_PAGE, ErrorOut, ExcludedPart, TemplatePage, templates_out
 
 router = APIRouter(prefix="/templates", tags=["templates"], responses=AUTH_RESPONSES)
 
@@ -99,10 +99,12 @@ async def query_templates(
     hand: Annotated[str | None, Query(max_length=64)] = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 20,
     offset: Annotated[int, Query(ge=0, le=100_000)] = 0,
-) -> TemplatePage:
+) -> Response:
     """Templates of a category (part, task, hand optional), by T, within the tutors' rules."""
     rows, excluded, more = query_allowed(
         store, category=category, parts=None if part is None else [part], task=task, hand=hand,
         limit=limit, offset=offset)
-    return TemplatePage(items=[template_out(r) for r in rows], limit=limit, offset=offset,
+    page = TemplatePage(items=templates_out(rows), limit=limit, offset=offset,
                         next_offset=offset + limit if more else None, excluded_parts=excluded)
+    # serialised here: FastAPI would validate the model it was just built from once more
+    return Response(page.model_dump_json(), media_type="application/json")

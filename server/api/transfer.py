@@ -17,7 +17,7 @@ import json
 from typing import Annotated, Literal
 
 import numpy as np
-from fastapi import APIRouter, File, Form, UploadFile
+from fastapi import APIRouter, File, Form, Response, UploadFile
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 
@@ -44,6 +44,7 @@ from server.api.models import (
     Units,
     Vector3,
     pose_out,
+    poses_out,
 )
 from server.api.templates import allowed_parts, category_or_422
 
@@ -151,11 +152,12 @@ def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None
         T_robot_tcp = T_robot_object @ T_object_part @ T_part_tcp  # (N, 4, 4)
         joint_names = list(hand.joint_names)
         joints_of: dict[int, np.ndarray | None] = {}
-        for rank, (r, T) in enumerate(zip(rows, T_robot_tcp, strict=True), start=1):
+        poses = poses_out(T_robot_tcp)
+        for rank, (r, pose) in enumerate(zip(rows, poses, strict=True), start=1):
             q = _source_joints(store, r.source_grasp_id, joints_of, len(joint_names))
             grasps.append(TransferGrasp(
                 rank=rank, template_id=r.id, part=r.part_name,
-                transferability=float(r.transferability), pose=pose_out(T),
+                transferability=float(r.transferability), pose=pose,
                 joints=(q if q is not None else hand.preshape).tolist(),
                 joint_names=joint_names,
                 joints_source="template_grasp" if q is not None else "preshape",
@@ -252,9 +254,11 @@ def _source_joints(store, grasp_id: int | None, cache: dict, n_joints: int) -> n
 
 @router.post("", response_model=TransferResponse, responses=_RESPONSES)
 def transfer(req: TransferRequest, store: StoreDep, settings: SettingsDep,
-             _: Robot) -> TransferResponse:
+             _: Robot) -> Response:
     """Ranked grasps (T descending) for a perceived object given as a mesh or primitives."""
-    return run_transfer(store, settings, req)
+    # serialised here: FastAPI would validate the model it was just built from once more
+    return Response(run_transfer(store, settings, req).model_dump_json(),
+                    media_type="application/json")
 
 
 @router.post("/upload", response_model=TransferResponse, responses=_RESPONSES)
