@@ -22,6 +22,10 @@ what each fold sees:
    (Fig. 6); the success rate of the top p % by T (Fig. 7); and Spearman's rank
    correlation between T and observed success.
 
+Beyond the paper, ``EvalSettings.physics`` executes every collision-free
+transfer in pybullet's dynamics (:func:`physics_check`: close with force, lift,
+shake) so that its success rate can be set beside the force-closure one.
+
 The units take and return plain arrays / JSON-able dicts so that jobs can run
 them in worker processes and checkpoint their results.
 """
@@ -65,6 +69,8 @@ class EvalSettings:
     """Instances in the optimisation objective (all of them when fewer)."""
     optimiser: OptimiserSettings = field(default_factory=lambda: OptimiserSettings(maxeval=16))
     """Subplex settings used in the folds."""
+    physics: bool = False
+    """Also execute every collision-free transfer in pybullet's dynamics (:func:`physics_check`)."""
 
     def to_json_dict(self) -> dict:
         return {"grasps_per_instance": self.grasps_per_instance,
@@ -72,7 +78,8 @@ class EvalSettings:
                 "percentages": list(self.percentages), "opt_instances": self.opt_instances,
                 "optimiser": {"bound": self.optimiser.bound,
                               "initial_step": self.optimiser.initial_step,
-                              "maxeval": self.optimiser.maxeval, "xtol": self.optimiser.xtol}}
+                              "maxeval": self.optimiser.maxeval, "xtol": self.optimiser.xtol},
+                "physics": self.physics}
 
 
 def n_top(n: int, fraction: float) -> int:
@@ -102,8 +109,14 @@ def pool_unit(instances: Sequence[PartInstance], source: int, hand: HandDescript
     T = np.array([g.T_part_tcp for g in res.grasps], dtype=np.float64).reshape(-1, 4, 4)
     attempt = np.arange(len(instances)) != source
     out = transfer_outcomes(T, instances, hand, attempt=attempt, sims=sims)
-    return {"source": int(source), "T": T.tolist(),
+    unit = {"source": int(source), "T": T.tolist(),
             "epsilon": [float(g.epsilon) for g in res.grasps], "outcomes": out.to_json_dict()}
+    if settings.physics:
+        held = np.zeros(out.attempted.shape, dtype=bool)
+        for g, k in zip(*np.nonzero(out.attempted & ~out.collision), strict=True):
+            held[g, k] = physics_check(instances[k], hand, T[g])
+        unit["physics"] = held.tolist()
+    return unit
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,20 +127,24 @@ class Pool:
         T: (G, 4, 4) float64 ``T_part_tcp``.
         source: (G,) int64 instance each was planned on.
         outcomes: (G, m) transfer outcomes (the source column not attempted).
+        physics: (G, m) bool, held in the dynamics check (None if not run).
     """
 
     T: np.ndarray
     source: np.ndarray
     outcomes: TransferOutcomes
+    physics: np.ndarray | None = None
 
 
 def assemble_pool(units: Sequence[dict], m: int) -> Pool:
     """Stack :func:`pool_unit` results (any order) into a :class:`Pool`, by source."""
-    T, src, att, col, fc, eps = [], [], [], [], [], []
+    T, src, att, col, fc, eps, phys = [], [], [], [], [], [], []
     for u in sorted(units, key=lambda u: u["source"]):
         g = len(u["T"])
         if g == 0:
             continue
+        if "physics" in u:
+            phys.append(np.asarray(u["physics"], dtype=bool).reshape(g, m))
         o = TransferOutcomes.from_json_dict(u["outcomes"])
         T.append(np.asarray(u["T"], dtype=np.float64).reshape(g, 4, 4))
         src.append(np.full(g, u["source"], dtype=np.int64))
@@ -141,7 +158,8 @@ def assemble_pool(units: Sequence[dict], m: int) -> Pool:
                     TransferOutcomes(z, z, z, np.zeros((0, m))))
     return Pool(np.concatenate(T), np.concatenate(src),
                 TransferOutcomes(np.concatenate(att), np.concatenate(col), np.concatenate(fc),
-                                 np.concatenate(eps)))
+                                 np.concatenate(eps)),
+                np.concatenate(phys) if len(phys) == len(T) else None)
 
 
 def pool_weight_data(pool: Pool) -> tuple[np.ndarray, np.ndarray]:
@@ -163,12 +181,14 @@ class Fold:
         templates: (n,) int64 pool indices of the fold's templates, best T first.
         T: (n,) float64 their T (computed without ``o``).
         success: (n,) bool their transfer to ``o`` succeeded.
+        physics: (n,) bool held on ``o`` in the dynamics check (None if not run).
     """
 
     left_out: int
     templates: np.ndarray
     T: np.ndarray
     success: np.ndarray
+    physics: np.ndarray | None = None
 
 
 def folds(pool: Pool, m: int, w: np.ndarray) -> list[Fold]:
@@ -183,7 +203,8 @@ def folds(pool: Pool, m: int, w: np.ndarray) -> list[Fold]:
                              pool.outcomes.force_closure[g], pool.outcomes.epsilon[g]), mask)
         T = transferability(meas.q, w) if len(g) else np.zeros(0)
         order = np.lexsort((g, -T))  # T descending, then pool index
-        out.append(Fold(o, g[order], T[order], pool.outcomes.success[g[order], o]))
+        phys = None if pool.physics is None else pool.physics[g[order], o]
+        out.append(Fold(o, g[order], T[order], pool.outcomes.success[g[order], o], phys))
     return out
 
 
@@ -218,9 +239,9 @@ def optimise_part_unit(instances: Sequence[PartInstance], hand: HandDescriptor |
     w = np.asarray(w, dtype=np.float64)
     ev = TransferEvaluator(instances, hand, sims=sims)
     runs: dict[tuple[int, tuple[int, ...]], object] = {}
-    res = {"success": [], "T_initial": [], "T_optimised": [], "offsets": []}
+    res = {"success": [], "T_initial": [], "T_optimised": [], "offsets": [], "physics": []}
     for o, top in enumerate(tops):
-        succ, t0, t1, off = [], [], [], []
+        succ, t0, t1, off, phys = [], [], [], [], []
         for g in top:
             g = int(g)
             S = tuple(_objective_instances(g, int(pool_source[g]), o, m,
@@ -231,6 +252,9 @@ def optimise_part_unit(instances: Sequence[PartInstance], hand: HandDescriptor |
                 runs[(g, S)] = r
             meas = ev.measures(r.T_part_tcp, [o])
             succ.append(bool(meas.sc[0] > 0.5))
+            if settings.physics:
+                phys.append(bool(meas.q0[0] < 0.5)
+                            and physics_check(instances[o], hand, r.T_part_tcp))
             t0.append(r.value_initial)
             t1.append(r.value)
             off.append((r.T_part_tcp[:3, 3] - pool_T[g][:3, 3]).tolist())
@@ -238,11 +262,160 @@ def optimise_part_unit(instances: Sequence[PartInstance], hand: HandDescriptor |
         res["T_initial"].append(t0)
         res["T_optimised"].append(t1)
         res["offsets"].append(off)
+        res["physics"].append(phys)
     res["runs"] = len(runs)
     res["transfers"] = ev.transfers
     if sims is None:
         ev.close()
     return res
+
+
+# -- physics check (beyond the paper) -------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PhysicsSettings:
+    """Dynamics check of a grasp: close with force, lift, shake (SI units).
+
+    The object is a free body whose collision shape is the compound of two
+    convex hulls, the part's and the rest of the object's (pybullet collides
+    only convex shapes of dynamic bodies); density gives its mass. The hand is
+    its URDF held by a fixed constraint that is moved to lift and shake.
+    """
+
+    timestep: float = 1.0 / 240.0
+    close_time: float = 0.6
+    finger_force: float = 40.0
+    """Largest force (N, or N m for revolute joints) of each finger motor."""
+    finger_speed: float = 0.2
+    friction: float = 1.0
+    density: float = 700.0
+    mass_range: tuple[float, float] = (0.05, 1.0)
+    lift: float = 0.10
+    lift_time: float = 1.0
+    shake_amplitude: float = 0.02
+    shake_frequency: float = 2.0
+    shake_time: float = 1.0
+    hold_time: float = 0.3
+    max_slip: float = 0.03
+    """Largest displacement of the object in the hand frame for a held grasp."""
+
+
+PHYSICS = PhysicsSettings()
+
+
+def _piece_vertices(inst: PartInstance) -> list[np.ndarray]:
+    mask = np.zeros(len(inst.faces), dtype=bool)
+    mask[inst.part_faces] = True
+    out = []
+    for sel in (mask, ~mask):
+        v = inst.vertices[np.unique(inst.faces[sel])] if sel.any() else np.zeros((0, 3))
+        if len(v) >= 4 and np.linalg.matrix_rank(v - v.mean(axis=0), tol=1e-6) == 3:
+            out.append(v)
+    return out
+
+
+def physics_check(inst: PartInstance, hand: HandDescriptor | str, T_part_tcp: np.ndarray, *,
+                  settings: PhysicsSettings = PHYSICS) -> bool:
+    """Execute one grasp in pybullet's dynamics: close with force, lift, shake, hold.
+
+    Gravity is off while the hand closes (the object floats, as in the
+    kinematic transfer), then on (-z of the object frame, the category's up
+    axis) while the hand lifts by ``settings.lift`` and shakes along x and y.
+
+    Args:
+        inst: the instance (its object frame is the world frame).
+        hand: the hand.
+        T_part_tcp: (4, 4) grasp pose in the part frame.
+
+    Returns:
+        Whether the object is still in the hand (moved less than
+        ``settings.max_slip`` relative to it since closing) at the end.
+    """
+    import pybullet as pb
+
+    from planner.sim import invert, pose_from_pb, pose_to_pb
+
+    hand = get_hand(hand) if isinstance(hand, str) else hand
+    st = settings
+    cid = pb.connect(pb.DIRECT)
+    try:
+        pb.setTimeStep(st.timestep, physicsClientId=cid)
+        pieces = _piece_vertices(inst)
+        if not pieces:
+            return False
+        import trimesh
+        from scipy.spatial import ConvexHull
+
+        centre = np.concatenate(pieces).mean(axis=0)
+        cols = [pb.createCollisionShape(pb.GEOM_MESH, vertices=(v - centre).tolist(),
+                                        physicsClientId=cid) for v in pieces]
+        hull_vol = np.array([ConvexHull(v).volume for v in pieces])
+        volume = abs(trimesh.Trimesh(inst.vertices, inst.faces, process=False).volume)
+        mass = float(np.clip(st.density * volume, *st.mass_range))
+        masses = mass * hull_vol / hull_vol.sum()
+        rest = len(cols) - 1  # the second hull hangs on a fixed joint
+        obj = pb.createMultiBody(
+            baseMass=float(masses[0]), baseCollisionShapeIndex=cols[0],
+            basePosition=centre.tolist(), linkMasses=masses[1:].tolist(),
+            linkCollisionShapeIndices=cols[1:], linkVisualShapeIndices=[-1] * rest,
+            linkPositions=[[0, 0, 0]] * rest, linkOrientations=[[0, 0, 0, 1]] * rest,
+            linkInertialFramePositions=[[0, 0, 0]] * rest,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * rest,
+            linkParentIndices=[0] * rest, linkJointTypes=[pb.JOINT_FIXED] * rest,
+            linkJointAxis=[[0, 0, 1]] * rest, physicsClientId=cid)
+        for link in range(-1, rest):
+            pb.changeDynamics(obj, link, lateralFriction=st.friction, physicsClientId=cid)
+        hid = pb.loadURDF(str(hand.urdf), useFixedBase=False, physicsClientId=cid)
+        n = pb.getNumJoints(hid, physicsClientId=cid)
+        index = {pb.getJointInfo(hid, i, physicsClientId=cid)[1].decode(): i for i in range(n)}
+        joints = [index[name] for name in hand.joint_names]
+        for link in range(-1, n):
+            pb.changeDynamics(hid, link, lateralFriction=st.friction, physicsClientId=cid)
+        dyn = pb.getDynamicsInfo(hid, -1, physicsClientId=cid)
+        T_base_com = pose_from_pb(dyn[3], dyn[4])
+        T_obj_tcp = inst.T_obj_part @ np.asarray(T_part_tcp, dtype=np.float64)
+        T_com = T_obj_tcp @ invert(hand.T_hand_tcp) @ T_base_com
+        pos, quat = pose_to_pb(T_com)
+        pb.resetBasePositionAndOrientation(hid, pos, quat, physicsClientId=cid)
+        for j, q in zip(joints, hand.apply_mimic(hand.preshape), strict=True):
+            pb.resetJointState(hid, j, float(q), physicsClientId=cid)
+        con = pb.createConstraint(hid, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
+                                  childFrameOrientation=quat, physicsClientId=cid)
+        target = hand.apply_mimic(hand.finger_joint_values(hand.finger_limits()))
+        pb.setJointMotorControlArray(hid, joints, pb.POSITION_CONTROL,
+                                     targetPositions=target.tolist(),
+                                     forces=[st.finger_force] * len(joints),
+                                     physicsClientId=cid)
+        for j in joints:
+            pb.changeDynamics(hid, j, maxJointVelocity=st.finger_speed * 10,
+                              physicsClientId=cid)
+
+        def obj_in_hand() -> np.ndarray:
+            p_o, _ = pb.getBasePositionAndOrientation(obj, physicsClientId=cid)
+            p_h, q_h = pb.getBasePositionAndOrientation(hid, physicsClientId=cid)
+            return invert(pose_from_pb(p_h, q_h)) @ np.array([*p_o, 1.0])
+
+        for _ in range(int(st.close_time / st.timestep)):
+            pb.stepSimulation(physicsClientId=cid)
+        start = obj_in_hand()
+        pb.setGravity(0, 0, -9.81, physicsClientId=cid)
+        p0 = np.asarray(pos)
+        steps_lift = int(st.lift_time / st.timestep)
+        steps_shake = int(st.shake_time / st.timestep)
+        steps_hold = int(st.hold_time / st.timestep)
+        for k in range(steps_lift + steps_shake + steps_hold):
+            p = p0.copy()
+            p[2] += st.lift * min(1.0, (k + 1) / steps_lift)
+            if steps_lift <= k < steps_lift + steps_shake:
+                phase = 2 * np.pi * st.shake_frequency * (k - steps_lift) * st.timestep
+                axis = 0 if k < steps_lift + steps_shake // 2 else 1
+                p[axis] += st.shake_amplitude * np.sin(phase)
+            pb.changeConstraint(con, p.tolist(), quat, maxForce=2000.0, physicsClientId=cid)
+            pb.stepSimulation(physicsClientId=cid)
+        return bool(np.linalg.norm(obj_in_hand()[:3] - start[:3]) < st.max_slip)
+    finally:
+        pb.disconnect(cid)
 
 
 # -- 3. summary ---------------------------------------------------------------------------
@@ -257,6 +430,7 @@ class PartEvaluation:
     m: int
     folds: list[Fold]
     optimised_success: list[list[bool]]
+    optimised_physics: list[list[bool]] | None = None
 
 
 def _spearman(T: np.ndarray, s: np.ndarray) -> float | None:
@@ -286,6 +460,16 @@ def _group(parts: Sequence[PartEvaluation], settings: EvalSettings) -> dict:
     opt = [np.mean(s) for p in parts for s in p.optimised_success if len(s)]
     T = np.concatenate([f.T for f in fs])
     s = np.concatenate([f.success for f in fs])
+    physics = {}
+    if all(f.physics is not None for f in fs):
+        k = settings.top_fraction
+        physics["physics_all"] = float(np.mean([f.physics.mean() for f in fs]))
+        physics["physics_top5"] = float(np.mean([f.physics[: n_top(len(f.physics), k)].mean()
+                                                 for f in fs]))
+        po = [np.mean(x) for p in parts for x in (p.optimised_physics or []) if len(x)]
+        physics["physics_top5_optimised"] = float(np.mean(po)) if po else None
+        agree = np.concatenate([f.physics == f.success for f in fs])
+        physics["physics_agreement"] = float(agree.mean())
     return {
         "folds": len(fs),
         "templates_per_fold": float(np.mean([len(f.success) for f in fs])),
@@ -295,6 +479,7 @@ def _group(parts: Sequence[PartEvaluation], settings: EvalSettings) -> dict:
         "curve": _curve(fs, settings.percentages),
         "spearman_T_success": _spearman(T, s),
         "pairs": int(len(s)),
+        **physics,
     }
 
 

@@ -93,7 +93,9 @@ def write_report(summary: dict, folder: str | Path, *, title: str = "PartGrasp e
                 _pct(p.get("success_all")), _pct(p.get("success_top5")),
                 _pct(p.get("success_top5_optimised")),
                 "n/a" if p.get("spearman_T_success") is None
-                else f"{p['spearman_T_success']:.3f}")) + "</tr>")
+                else f"{p['spearman_T_success']:.3f}",
+                _pct(p.get("physics_all")), _pct(p.get("physics_top5")),
+                _pct(p.get("physics_top5_optimised")))) + "</tr>")
     curve = summary["overall"].get("curve") or []
     curve_rows = "".join(f"<tr><td>{p} %</td><td>{_pct(v)}</td></tr>"
                          for p, v in zip(summary["percentages"], curve, strict=False))
@@ -109,7 +111,8 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 8px;te
 <h2>Fig. 6: transfer success per category part</h2>
 <img src="{FIG6}" alt="Fig. 6">
 <table><tr><th>category</th><th>part</th><th>instances</th><th>templates / fold</th>
-<th>all</th><th>top 5 %</th><th>top 5 % optimised</th><th>Spearman(T, success)</th></tr>
+<th>all</th><th>top 5 %</th><th>top 5 % optimised</th><th>Spearman(T, success)</th>
+<th>physics: all</th><th>physics: top 5 %</th><th>physics: top 5 % opt.</th></tr>
 {''.join(rows)}</table>
 <h2>Fig. 7: success of the top p % by T (whole data set)</h2>
 <img src="{FIG7}" alt="Fig. 7">

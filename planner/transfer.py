@@ -281,7 +281,7 @@ def transfer_grasp(sim: GraspSim, hand: HandDescriptor, T_obj_part: np.ndarray,
 
 
 def transfer_outcomes(T_part_tcp: np.ndarray, instances: Sequence[PartInstance],
-                      hand: HandDescriptor, *, attempt: np.ndarray | None = None,
+                      hand: HandDescriptor | str, *, attempt: np.ndarray | None = None,
                       sims: SimCache | None = None, mu: float = DEFAULT_MU,
                       edges: int = DEFAULT_EDGES) -> TransferOutcomes:
     """Transfer G grasps to K instances.
@@ -289,7 +289,7 @@ def transfer_outcomes(T_part_tcp: np.ndarray, instances: Sequence[PartInstance],
     Args:
         T_part_tcp: (G, 4, 4) or (4, 4) float, grasps in the part frame.
         instances: the K target instances.
-        hand: the hand.
+        hand: the hand (or a built-in hand's name).
         attempt: (G, K) or (K,) bool, pairs to transfer (default all); pass
             False for a grasp's own source instance.
         sims: simulations to reuse (default: a temporary cache, closed at the end).
@@ -298,6 +298,9 @@ def transfer_outcomes(T_part_tcp: np.ndarray, instances: Sequence[PartInstance],
     Returns:
         (G, K) :class:`TransferOutcomes`.
     """
+    from planner.hands import get_hand
+
+    hand = get_hand(hand) if isinstance(hand, str) else hand
     T = np.asarray(T_part_tcp, dtype=np.float64).reshape(-1, 4, 4)
     G, K = len(T), len(instances)
     att = np.ones((G, K), dtype=bool) if attempt is None else np.broadcast_to(

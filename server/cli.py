@@ -556,7 +556,8 @@ def cmd_templates_list(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     params = {"category": args.category, "hand": args.hand, "seed": args.seed,
-              "labels": args.labels, "grasps_per_instance": args.grasps_per_instance}
+              "labels": args.labels, "grasps_per_instance": args.grasps_per_instance,
+              "physics": args.physics}
     status = _run_job_cli(args, "evaluate", params, f"evaluate {args.category}")
     if status is None or status["status"] != "done":
         return 0 if status is None else 1
@@ -582,6 +583,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
               f"{pct(p.get('success_all')):>6} {pct(p.get('success_top5')):>6} "
               f"{pct(p.get('success_top5_optimised')):>6} "
               f"{'n/a' if rho is None else f'{rho:.3f}':>6}")
+        if "physics_all" in p:
+            print(f"{'':<13} {'  physics':<13} {'':>4} {pct(p['physics_all']):>6} "
+                  f"{pct(p['physics_top5']):>6} {pct(p['physics_top5_optimised']):>6} "
+                  f"agree {pct(p['physics_agreement']).strip()}")
     o = s["overall"]
     curve = "  ".join(f"{p}%:{pct(v).strip()}" for p, v in zip(s["percentages"], o["curve"],
                                                                  strict=False))
@@ -923,6 +928,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write PNG plots and an HTML page into DIR")
     p.add_argument("--grasps-per-instance", type=int, default=2,
                    help="grasps planned on every instance (default 2)")
+    p.add_argument("--physics", action="store_true",
+                   help="also execute every collision-free transfer in pybullet's dynamics "
+                        "(close with force, lift, shake) and report that success rate beside "
+                        "the force-closure one (slow: about 1 s per transfer)")
     job_options(p)
     p.set_defaults(func=cmd_evaluate)
 

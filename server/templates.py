@@ -293,7 +293,8 @@ def _eval_settings(p: dict):
                         top_fraction=float(p["top_fraction"]),
                         opt_instances=int(p["opt_instances"]),
                         optimiser=OptimiserSettings(maxeval=int(p["maxeval"]),
-                                                    bound=float(p["bound"])))
+                                                    bound=float(p["bound"])),
+                        physics=bool(p.get("physics", False)))
 
 
 class _PoolKind(_Kind):
@@ -335,7 +336,8 @@ class _PoolKind(_Kind):
 
 
 _POOL_DEFAULTS = {"hand": "panda", "seed": 0, "labels": "ground-truth", "grasps_per_instance": 2,
-                  "top_fraction": 0.05, "opt_instances": 6, "maxeval": 16, "bound": 0.01}
+                  "top_fraction": 0.05, "opt_instances": 6, "maxeval": 16, "bound": 0.01,
+                  "physics": False}
 
 
 class WeightsFit(_PoolKind):
@@ -386,7 +388,8 @@ class Evaluate(_PoolKind):
 
     Params: ``category`` (a name or "all"), ``hand``, ``seed``, ``labels``,
     ``grasps_per_instance`` (2), ``top_fraction`` (0.05), ``opt_instances`` (6),
-    ``maxeval`` (16), ``bound`` (0.01 m). Weights: the latest stored set (the
+    ``maxeval`` (16), ``bound`` (0.01 m), ``physics`` (False: also run the
+    dynamics check of :func:`planner.evaluation.physics_check`). Weights: the latest stored set (the
     category's for one category, the global one for "all"); without one they
     are fitted on the pool and stored with their data.
     """
@@ -448,8 +451,9 @@ class Evaluate(_PoolKind):
         parts = []
         for (cat, part), inst in self.parts.items():
             fs = folds(self.pool(done, cat, part), len(inst), w)
-            opt = done[f"opt/{cat}/{part}"]["success"]
-            parts.append(PartEvaluation(cat, part, len(inst), fs, opt))
+            unit = done[f"opt/{cat}/{part}"]
+            parts.append(PartEvaluation(cat, part, len(inst), fs, unit["success"],
+                                        unit.get("physics") if self.settings.physics else None))
         s = summarise(parts, self.settings)
         s["weights"] = done["weights"]
         s["settings"] = self.settings.to_json_dict()

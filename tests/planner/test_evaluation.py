@@ -76,3 +76,34 @@ def test_report_writes_pngs_and_html(tmp_path):
         assert (tmp_path / "rep" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     html = page.read_text()
     assert page.name == PAGE and FIG6 in html and FIG7 in html and "handle" in html
+
+
+def _box_grasp():
+    import trimesh
+
+    from planner.transfer import make_instance
+
+    m = trimesh.creation.box(extents=[0.03, 0.03, 0.20])
+    m.apply_translation([0, 0, 0.10])
+    inst = make_instance("box", m.vertices, m.faces, np.arange(len(m.faces)),
+                         np.full(len(m.faces), 0.03))
+    T = np.eye(4)  # approach along -x onto the part centre, fingers closing along y
+    T[:3, :3] = np.column_stack([[0, 0, 1], [0, 1, 0], [-1, 0, 0]])
+    return inst, T
+
+
+def test_physics_check_holds_a_pinched_bar_and_drops_it_with_weak_fingers_or_no_contact():
+    from dataclasses import replace
+
+    from planner.evaluation import PHYSICS, physics_check
+    from planner.transfer import transfer_outcomes
+
+    inst, T = _box_grasp()
+    out = transfer_outcomes(T, [inst], "panda")
+    assert out.success[0, 0]  # the kinematic transfer: collision-free force closure
+    assert physics_check(inst, "panda", T)
+    # 2 fingers x 0.3 N x mu 1 cannot carry the 0.126 kg bar (1.24 N).
+    assert not physics_check(inst, "panda", T, settings=replace(PHYSICS, finger_force=0.3))
+    far = T.copy()
+    far[:3, 3] = [0.3, 0.0, 0.0]
+    assert not physics_check(inst, "panda", far)
