@@ -498,7 +498,7 @@ def _run_job_cli(args: argparse.Namespace, kind: str, params: dict, desc: str) -
 
     home = _store_home(args)
     if getattr(args, "background", False):
-        job_id = jobs.start_job(home, kind, params)
+        job_id = jobs.start_job(home, kind, params, backend=args.backend)
         print(f"job {job_id} started in the background "
               f"(follow: partgrasp jobs list; stop: partgrasp jobs cancel {job_id})")
         return None
@@ -511,8 +511,9 @@ def _follow_job(args: argparse.Namespace, job_id: int, desc: str) -> dict:
 
     update, close = _progress_bar(0, f"{desc} (job {job_id})")
     try:
-        status = jobs.run_job(_store_home(args), job_id, progress=update,
-                              settings=jobs.JobSettings(workers=args.workers))
+        settings = jobs.JobSettings(workers=args.workers, backend=args.backend,
+                                    ray_address=args.ray_address)
+        status = jobs.run_job(_store_home(args), job_id, progress=update, settings=settings)
     except KeyboardInterrupt:
         close()
         print(f"interrupted; resume with: partgrasp jobs resume {job_id}", file=sys.stderr)
@@ -635,7 +636,7 @@ def cmd_jobs_resume(args: argparse.Namespace) -> int:
     from server import jobs
 
     if args.background:
-        jobs.spawn(_store_home(args), args.id)
+        jobs.spawn(_store_home(args), args.id, backend=args.backend)
         print(f"job {args.id} resumed in the background")
         return 0
     s = _follow_job(args, args.id, "resume")
@@ -889,6 +890,14 @@ def build_parser() -> argparse.ArgumentParser:
                        help="worker processes (default 2; 0 = run in this process)")
         q.add_argument("--background", action="store_true",
                        help="start the job in the background and return its id")
+        backend_options(q)
+
+    def backend_options(q: argparse.ArgumentParser) -> None:
+        q.add_argument("--backend", choices=("process", "ray"), default="process",
+                       help="run the units in a local process pool (default) or as Ray tasks "
+                            "(needs the 'ray' extra; same results for the same seed)")
+        q.add_argument("--ray-address", default=None, metavar="ADDR",
+                       help="Ray cluster to join (default: start a local Ray instance)")
 
     p = sub.add_parser("templates", help="build and list category template grasps")
     tsub = p.add_subparsers(dest="templates_command", metavar="ACTION", required=True)
@@ -961,6 +970,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("id", type=int)
     c.add_argument("--workers", type=int, default=2)
     c.add_argument("--background", action="store_true")
+    backend_options(c)
     c.set_defaults(func=cmd_jobs_resume)
 
     return parser

@@ -17,7 +17,10 @@ Cancellation sets the store's ``cancel_requested`` flag; the runner sees it at
 its next heartbeat (every :attr:`JobSettings.heartbeat_s` seconds), stops the
 pool and marks the job ``cancelled``.
 
-Only the local process-pool backend exists; a Ray backend is not implemented.
+Backends: ``"process"`` (default), a local process pool; ``"ray"``, the same
+units as Ray tasks on a Ray cluster (``ray_address``; None starts a local Ray
+instance). Ray is the optional extra ``partgrasp[ray]``. The units are the
+same pure functions either way, so the results are identical for the same seed.
 
 The kinds and their units are defined in :mod:`server.templates`.
 """
@@ -41,6 +44,7 @@ log = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
 
 KINDS = ("templates_build", "evaluate", "weights_fit")
+BACKENDS = ("process", "ray")
 """Job kinds :func:`run_job` knows (see :data:`server.templates.JOB_KINDS`)."""
 
 
@@ -52,6 +56,10 @@ class JobSettings:
     """Worker processes (this machine has 2 cores); 0 runs units in the runner itself."""
     heartbeat_s: float = 2.0
     """Seconds between heartbeats (and cancel checks) while units run."""
+    backend: str = "process"
+    """``"process"`` (local process pool) or ``"ray"``."""
+    ray_address: str | None = None
+    """Ray cluster address (``ray.init(address=...)``); None starts a local instance."""
 
 
 SETTINGS = JobSettings()
@@ -124,23 +132,26 @@ def create_job(store_path: str | Path, kind: str, params: dict) -> int:
 
 
 def start_job(store_path: str | Path, kind: str, params: dict, *,
-              log_file: str | Path | None = None) -> int:
+              log_file: str | Path | None = None, backend: str = "process") -> int:
     """Record a job and run it in the background (a detached ``python -m server.jobs``).
 
     Returns the job id at once; follow it with :func:`job_status`.
     """
     job_id = create_job(store_path, kind, params)
-    spawn(store_path, job_id, log_file=log_file)
+    spawn(store_path, job_id, log_file=log_file, backend=backend)
     return job_id
 
 
-def spawn(store_path: str | Path, job_id: int, *,
-          log_file: str | Path | None = None) -> subprocess.Popen:
+def spawn(store_path: str | Path, job_id: int, *, log_file: str | Path | None = None,
+          backend: str = "process") -> subprocess.Popen:
     """Run (or resume) job ``job_id`` in a detached process; return its handle."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     out = open(log_file, "ab") if log_file else subprocess.DEVNULL  # noqa: SIM115
     try:
         return subprocess.Popen(
-            [sys.executable, "-m", "server.jobs", str(store_path), str(int(job_id))],
+            [sys.executable, "-m", "server.jobs", str(store_path), str(int(job_id)),
+             "--backend", backend],
             stdout=out, stderr=out, stdin=subprocess.DEVNULL, start_new_session=True)
     finally:
         if log_file:
@@ -190,6 +201,8 @@ def run_job(store_path: str | Path, job_id: int, *, progress: Progress | None = 
     """
     from server.templates import JOB_KINDS
 
+    if settings.backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {settings.backend!r}")
     with _open(store_path) as store:
         job = store.get_job(job_id)
         if job.finished:
@@ -256,6 +269,10 @@ def _run_phases(store, job_id: int, spec, done: dict, progress: Progress | None,
             todo = [u for u in todo if u[1] is not None]
             if not todo:
                 continue
+            if settings.backend == "ray":
+                if _run_ray(todo, done, checkpoint, settings):
+                    return _cancel(store, job_id)
+                continue
             if settings.workers <= 0:
                 for key, fn, (args, kwargs) in todo:
                     done[key] = fn(*args, **kwargs)
@@ -288,19 +305,52 @@ def _run_phases(store, job_id: int, spec, done: dict, progress: Progress | None,
             executor.shutdown(wait=completed, cancel_futures=True)
 
 
+def _run_ray(todo: list, done: dict, checkpoint: Callable[[], bool],
+             settings: JobSettings) -> bool:
+    """Run units as Ray tasks; True if cancelled. Starts (and stops) a local Ray if needed."""
+    try:
+        import ray
+    except ImportError:  # pragma: no cover - depends on the installation
+        raise ValueError("the ray backend needs Ray: pip install 'partgrasp[ray]'") from None
+    own = not ray.is_initialized()
+    if own:
+        kw = {"address": settings.ray_address} if settings.ray_address else {
+            "num_cpus": max(settings.workers, 1)}
+        ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kw)
+    try:
+        task = ray.remote(num_cpus=1)(_run_unit)
+        refs = {task.remote(fn, args, kwargs): key for key, fn, (args, kwargs) in todo}
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1, timeout=settings.heartbeat_s)
+            for ref in ready:
+                done[refs[ref]] = ray.get(ref)
+            if checkpoint():
+                for ref in pending:
+                    ray.cancel(ref, force=True)
+                return True
+        return False
+    finally:
+        if own:
+            ray.shutdown()
+
+
 def _cancel(store, job_id: int) -> str:
     store.update_job(job_id, status="cancelled")
     return "cancelled"
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m server.jobs STORE JOB_ID``: run one job (used by :func:`start_job`)."""
-    args = sys.argv[1:] if argv is None else argv
-    if len(args) != 2:
-        print("usage: python -m server.jobs STORE_HOME JOB_ID", file=sys.stderr)
-        return 2
+    """``python -m server.jobs STORE JOB_ID [--backend B]``: run one job (:func:`start_job`)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m server.jobs")
+    ap.add_argument("store")
+    ap.add_argument("job_id", type=int)
+    ap.add_argument("--backend", choices=BACKENDS, default="process")
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
-    run_job(args[0], int(args[1]))
+    run_job(args.store, args.job_id, settings=JobSettings(backend=args.backend))
     return 0
 
 

@@ -133,3 +133,17 @@ def test_cancel_and_bad_kind(tmp_path):
         jobs.create_job(home, "nope", {})
     with pytest.raises(KeyError):
         jobs.create_job(home, "evaluate", {"category": "teapot"})
+
+
+def test_ray_backend_gives_the_process_pool_result(tmp_path):
+    homes = [_make_home(tmp_path / b, n=2) for b in ("proc", "ray")]
+    params = {"category": "hammer", "grasps_per_instance": 1}
+    results = []
+    for home, settings in zip(homes, (jobs.JobSettings(workers=2),
+                                      jobs.JobSettings(workers=2, backend="ray")), strict=True):
+        job_id = jobs.create_job(home, "weights_fit", params)
+        st = jobs.run_job(home, job_id, settings=settings)
+        assert st["status"] == "done"
+        results.append(st["result"])
+    assert results[0] == results[1]
+    assert results[0]["n_samples"] == 4  # 2 parts x 2 instances x 1 grasp
