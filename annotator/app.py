@@ -146,6 +146,12 @@ def start_annotator(store_path: str | Path, *, host: str = "127.0.0.1",
     pipeline.ensure_hands(store)
     server = viser.ViserServer(host=host, port=port, label="PartGrasp annotator", verbose=False)
     server.scene.set_up_direction("+z")
+    # Plain lights, no HDRI environment map and no shadow maps: in software WebGL
+    # (SwiftShader) the image-based lighting and shadow passes dominate each frame.
+    server.scene.configure_environment_map(hdri=None)
+    server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+    server.scene.add_light_hemisphere("/lights/sky", sky_color=(255, 255, 255),
+                                      ground_color=(120, 120, 130), intensity=2.0)
     app = AnnotatorApp(store, server, path)
     real = int(server.get_port())
     if port and real != port:

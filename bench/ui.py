@@ -51,6 +51,8 @@ def build(path: Path, min_faces: int = 50_000) -> int:
 
 def main() -> None:
     """Print the two figures (and the number of faces)."""
+    import os
+
     from annotator.app import start_annotator
     from annotator.browser import Browser, colour_fraction
     from annotator.scene import PART_PALETTE
@@ -58,8 +60,11 @@ def main() -> None:
     path = Path(tempfile.mkdtemp()) / "partgrasp.sqlite"
     n_faces = build(path)
     handle = start_annotator(path, port=0)
+    marks: dict[str, float] = {}
+    handle.app.listen("client_ready",
+                      lambda *a: marks.setdefault("ready", time.perf_counter()))
     try:
-        with Browser(handle) as b:
+        with Browser(handle, width=1000, height=700) as b:
             t0 = time.perf_counter()
             b.page.goto(handle.url)
             while True:
@@ -97,7 +102,11 @@ def main() -> None:
                 labels.append(time.perf_counter() - t)
     finally:
         handle.stop()
-    print(f"object: {n_faces} faces, 2 segments")
+    load = os.getloadavg()[0]
+    print(f"object: {n_faces} faces, 2 segments; load average {load:.1f} on "
+          f"{os.cpu_count()} cores; software WebGL (SwiftShader), 1000x700 px")
+    print(f"page load to views built and scene sent (server side): "
+          f"{marks['ready'] - t0:.2f} s")
     print(f"first render (browser, page load to both part colours on screen): {first_render:.2f} s"
           " (target < 3 s)")
     print(f"click-to-recolour, server side (real clicks, n={len(clicks)}): median "
