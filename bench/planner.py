@@ -11,14 +11,20 @@ raw rate of pybullet closest-point queries at a grasp pose for comparison.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
-import numpy as np
-import trimesh
+# This file is called planner.py: keep its folder off the path so that
+# `import planner` finds the package, not this script.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
-import planner.grasp_planner as gp
-from planner.hands import BUILTIN_HANDS, get_hand
-from planner.sim import GraspSim
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+
+import planner.grasp_planner as gp  # noqa: E402
+from planner.hands import BUILTIN_HANDS, get_hand  # noqa: E402
+from planner.sim import GraspSim  # noqa: E402
 
 
 def handle_part(target_faces: int = 10_000) -> trimesh.Trimesh:
