@@ -107,11 +107,12 @@ def render_grasp_png(vertices: np.ndarray, faces: np.ndarray, hand: HandDescript
         if view_dir is None:
             back = -(grasp.T_obj_tcp[:3, :3] @ hand.approach_tcp)
             side = grasp.T_obj_tcp[:3, :3] @ hand.principal_axis_tcp
-            view_dir = back + 0.8 * np.cross(back, side) + 0.5 * side
+            # From the side the fingers close across, a little behind the palm.
+            view_dir = np.cross(back, side) + 0.35 * back + 0.25 * side
         view_dir = np.asarray(view_dir, dtype=np.float64)
         view_dir /= np.linalg.norm(view_dir)
         up = np.array([0.0, 0.0, 1.0]) if abs(view_dir[2]) < 0.95 else np.array([0.0, 1.0, 0.0])
-        dist = 1.6 * float(np.linalg.norm(hi - lo))
+        dist = 1.1 * float(np.linalg.norm(hi - lo))
         w, h = size
         view = pb.computeViewMatrix((centre + dist * view_dir).tolist(), centre.tolist(),
                                     up.tolist(), physicsClientId=cid)
