@@ -145,3 +145,36 @@ def test_jobs_view_starts_lists_and_cancels(env, monkeypatch):
     view.labels_dd.value = "bogus"  # refused by the job kind's check: a notification
     assert view.start("evaluate") is None
     assert client.notifications[-1][0] == "Cannot start"
+
+
+def test_start_annotator_reports_the_real_port_and_keeps_tutor_part_names(store_path):
+    from annotator.app import start_annotator
+    from server.cli import build_parser, cmd_ui
+
+    first = start_annotator(store_path, port=0)
+    try:
+        assert first.app.store.get_category("hammer").part_names == ("head", "handle")
+        second = start_annotator(store_path, port=first.port)  # busy: viser moves on
+        try:
+            assert second.port != first.port
+            assert second.url == f"http://127.0.0.1:{second.port}/"
+        finally:
+            second.stop()
+        store = first.app.store
+        from annotator.state import LabelSession
+
+        session = LabelSession(store, store.list_objects("hammer")[0].id)
+        assert session.add_part_name("claw").ok
+        assert session.assign(0, "claw").ok
+    finally:
+        first.stop()
+    again = start_annotator(store_path, port=0)  # a server restart
+    try:
+        assert "claw" in again.app.store.get_category("hammer").part_names
+        session = LabelSession(again.app.store, again.app.store.list_objects("hammer")[0].id)
+        assert session.part_of(0).name == "claw"
+        assert session.set_labels("claw", functional_label="action").ok  # still saveable
+    finally:
+        again.stop()
+    args = build_parser().parse_args(["ui", "--port", "0", "--host", "127.0.0.1"])
+    assert args.func is cmd_ui and args.port == 0
