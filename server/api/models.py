@@ -314,11 +314,36 @@ class TemplateOut(BaseModel):
     source_grasp_id: int | None
 
 
-def templates_out(rows) -> list[TemplateOut]:
-    """``TemplateOut`` of ``db.rows.TemplateRow`` s, their poses converted in one batch."""
+def template_page_json(rows, *, limit: int, offset: int, next_offset: int | None,
+                       excluded: list[ExcludedPart]) -> bytes:
+    """The JSON of a ``TemplatePage`` of ``db.rows.TemplateRow`` s, built from plain dicts.
+
+    The robot's hot path: poses are converted in one batch and no pydantic
+    model is built per template (that cost more than the query); the tests
+    validate the output against ``TemplatePage``.
+    """
+    import json
+
+    from planner.geometry import pose_from_matrix
+
     rows = list(rows)
-    poses = poses_out(np.stack([r.T_part_tcp for r in rows])) if rows else []
-    return [template_out(r, pose) for r, pose in zip(rows, poses, strict=True)]
+    items = []
+    if rows:
+        p, q = pose_from_matrix(np.stack([r.T_part_tcp for r in rows]))
+        for r, pi, qi in zip(rows, p.tolist(), q.tolist(), strict=True):
+            items.append({
+                "id": r.id, "category": r.category, "part": r.part_name,
+                "functional_label": r.functional_label, "tasks": list(r.tasks), "hand": r.hand,
+                "transferability": r.transferability, "q0_collision_rate": r.q0,
+                "q1_mean_epsilon": r.q1, "q2_force_closure_rate": r.q2,
+                "sc_success_rate": r.sc, "optimised": r.optimised,
+                "pose_in_part": {"position": dict(zip("xyz", pi, strict=True)),
+                                 "orientation": dict(zip("xyzw", qi, strict=True))},
+                "source_grasp_id": r.source_grasp_id,
+            })
+    page = {"items": items, "limit": limit, "offset": offset, "next_offset": next_offset,
+            "excluded_parts": [e.model_dump() for e in excluded]}
+    return json.dumps(page, separators=(",", ":")).encode()
 
 
 def template_out(row, pose: Pose | None = None) -> TemplateOut:

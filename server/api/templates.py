@@ -19,7 +19,7 @@ from fastapi import APIRouter, Query, Response
 
 from db import NotFound
 from server.api.deps import AUTH_RESPONSES, Robot, StoreDep
-from server.api.models import MAX_PAGE, ErrorOut, ExcludedPart, TemplatePage, templates_out
+from server.api.models import MAX_PAGE, ErrorOut, ExcludedPart, TemplatePage, template_page_json
 
 router = APIRouter(prefix="/templates", tags=["templates"], responses=AUTH_RESPONSES)
 
@@ -104,7 +104,6 @@ async def query_templates(
     rows, excluded, more = query_allowed(
         store, category=category, parts=None if part is None else [part], task=task, hand=hand,
         limit=limit, offset=offset)
-    page = TemplatePage(items=templates_out(rows), limit=limit, offset=offset,
-                        next_offset=offset + limit if more else None, excluded_parts=excluded)
-    # serialised here: FastAPI would validate the model it was just built from once more
-    return Response(page.model_dump_json(), media_type="application/json")
+    body = template_page_json(rows, limit=limit, offset=offset,
+                              next_offset=offset + limit if more else None, excluded=excluded)
+    return Response(body, media_type="application/json")

@@ -3,6 +3,7 @@
 import numpy as np
 
 from planner.categories import Category, PartSpec
+from server.api.models import TemplatePage
 from tests.server.apiutil import template_row
 
 KNIFE = Category(
@@ -35,6 +36,7 @@ def _all_pages(api, limit, **params):
     while offset is not None:
         page = api.get("/api/v1/templates", params={**params, "limit": limit,
                                                     "offset": offset}).json()
+        TemplatePage.model_validate(page)  # the hand-built JSON keeps to the schema
         ids += [t["id"] for t in page["items"]]
         assert len(page["items"]) <= limit
         offset = page["next_offset"]
@@ -67,6 +69,7 @@ def test_template_fields_and_single_part_and_hand(api):
     (tid,) = api.store.add_templates([template_row("mug", "handle", 0.7, T_part_tcp=T)])
     api.store.add_templates([template_row("mug", "body", 0.9), template_row("mug", "body", 0.8)])
     page = api.get("/api/v1/templates", params={"category": "mug", "part": "handle"}).json()
+    assert TemplatePage.model_validate(page).items[0].pose_in_part.position.x == 0.01
     (t,) = page["items"]
     assert t["id"] == tid and t["part"] == "handle" and t["hand"] == "panda"
     assert t["functional_label"] == "handle" and t["tasks"] == ["use", "pour"]
