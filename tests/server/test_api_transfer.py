@@ -178,6 +178,27 @@ def test_mesh_transfer_segments_maps_and_frames_parts(api):
     (g,) = out["grasps"]  # identity template: the TCP is at the handle frame
     assert g["template_id"] == tid
     np.testing.assert_allclose([g["pose"]["position"][k] for k in "xyz"], got, atol=1e-9)
+    # the same mesh as a multipart upload gets the same answer
+    meta = {k: v for k, v in body.items() if k != "object"}
+    r = api.post("/api/v1/transfer/upload", files={"file": ("hammer.ply", _ply(obj))},
+                 data={"request": json.dumps(meta), "format": "ply"})
+    assert r.status_code == 200, r.text
+    assert r.json() == out
+
+
+def test_upload_transfer_bad_input(api):
+    meta = {k: v for k, v in _request().items() if k != "object"}
+    files = {"file": ("x.ply", b"ply\nnonsense\n")}
+    r = api.post("/api/v1/transfer/upload", files=files, data={"request": "{not json"})
+    assert r.status_code == 422 and "not valid JSON" in r.json()["detail"]
+    r = api.post("/api/v1/transfer/upload", files=files,
+                 data={"request": json.dumps({**meta, "category": "chair"})})
+    assert r.status_code == 422 and "chair" in r.json()["detail"]
+    r = api.post("/api/v1/transfer/upload", files=files,
+                 data={"request": json.dumps({**meta, "max_grasps": -1})})
+    assert r.status_code == 422 and "max_grasps" in str(r.json()["detail"])
+    r = api.post("/api/v1/transfer/upload", files=files, data={"request": json.dumps(meta)})
+    assert r.status_code == 422 and "object" in r.json()["detail"]
 
 
 def _ply(obj) -> bytes:
