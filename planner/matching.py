@@ -53,8 +53,11 @@ class MatchingParams:
     """Smallest standard deviation of the object length, relative to its mean."""
     kind_weight: float = 0.5
     """Weight of the primitive-type log-probability against the features."""
-    max_part_z: float = 3.0
+    max_part_z: float = 2.5
     """A part is found only if its best segment's RMS z-score is below this."""
+    max_unexplained: float = 0.25
+    """At most this fraction of the object's points may lie in segments whose
+    features are more than ``max_part_z`` from the part they were given."""
     max_length_z: float = 3.5
     """The object's length may be this many standard deviations from the category's."""
     min_part_points: int = 20
@@ -435,6 +438,11 @@ def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
                 score -= 1.0  # an optional part that is not seen costs a little
         if missing:
             problems.append(f"{hyp.name}: no segment looks like the {', '.join(missing)}")
+            continue
+        bad = float(n_seg[zs[np.arange(S), assign] > params.max_part_z].sum() / n_seg.sum())
+        if bad > params.max_unexplained:
+            problems.append(f"{hyp.name}: {100 * bad:.0f}% of the points look like no part "
+                            f"of a {stats.category}")
             continue
         if best is None or score > best[0]:
             best = (score, hyp, assign, part_z, local)

@@ -70,6 +70,11 @@ class PerceptionParams:
     """Edge of the seed grid of the convexity patches."""
     concavity_tolerance_deg: float = 12.0
     """Connections whose normals differ less than this count as convex (flat)."""
+    sanity_angle_deg: float = 60.0
+    """LCCP's sanity criterion: a convex connection whose centre offset is within
+    this angle of the patches' intersection line is singular and does not join."""
+    patch_adjacency: float = 1.5
+    """Patches join only if their centroids are closer than this many voxel edges."""
     min_segment_points: int = 40
     """Segments with fewer points are merged into their largest neighbour."""
     width_slice: float = 0.01
@@ -78,6 +83,9 @@ class PerceptionParams:
     """A cross-section width this many times the neighbouring one starts a new segment."""
     min_split_length: float = 0.03
     """Both pieces of a cross-section split must be at least this long."""
+    cylinder_fit: float = 0.08
+    """A segment is cylinder-like (and may have parts split off it) if its trimmed
+    cylinder fit's RMS residual is below this fraction of the radius."""
     residual_split: float = 0.008
     """Points farther than this outside a segment's trimmed cylinder fit (and four
     times its RMS residual) are split off as their own segment (a mug's handle)."""
@@ -366,21 +374,55 @@ _FORWARD = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in 
 """The 13 forward offsets of the 26-neighbourhood (each adjacency is found once)."""
 
 
-def _patches(points: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
-    """Voxel-seeded patches: (N,) patch of each point and (E, 2) adjacent patch pairs."""
-    inv, keys = voxel_index(points - points.min(axis=0), size)
+_DIRECTIONS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
+                        if (i, j, k) != (0, 0, 0)], dtype=np.float64)
+_DIRECTIONS /= np.linalg.norm(_DIRECTIONS, axis=1, keepdims=True)
+"""26 directions that bin normals, so that one patch never mixes two faces of an edge."""
+
+
+def _patches(points: np.ndarray, normals: np.ndarray,
+             size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel-seeded patches split by normal direction (a cheap stand-in for VCCS).
+
+    Returns ``(patch (N,) int64 of each point, (E, 2) adjacent patch pairs)``:
+    patches are adjacent when their voxels are (the same or) 26-neighbours.
+    """
+    cell_of, keys = voxel_index(points - points.min(axis=0), size)
+    nbin = np.argmax(normals @ _DIRECTIONS.T, axis=1)
+    code = cell_of * len(_DIRECTIONS) + nbin
+    pcode, patch = np.unique(code, return_inverse=True)
+    patch = patch.reshape(-1)
+    pcell = pcode // len(_DIRECTIONS)  # cell of each patch (sorted)
+    n_cells = len(keys)
+    # slots[c, k]: k-th patch of cell c
+    start = np.searchsorted(pcell, np.arange(n_cells))
+    count = np.bincount(pcell, minlength=n_cells)
+    kmax = int(count.max())
+    slots = np.full((n_cells, kmax), -1, dtype=np.int64)
+    rank = np.arange(len(pcell)) - start[pcell]
+    slots[pcell, rank] = np.arange(len(pcell))
+    # adjacent cells (each pair once), plus each cell with itself
     span = keys.max(axis=0) + 3
-    code = ((keys[:, 0] + 1) * span[1] + keys[:, 1] + 1) * span[2] + keys[:, 2] + 1
-    order = np.argsort(code)
-    sorted_code = code[order]
-    edges = []
+    ccode = ((keys[:, 0] + 1) * span[1] + keys[:, 1] + 1) * span[2] + keys[:, 2] + 1
+    order = np.argsort(ccode)
+    sorted_code = ccode[order]
+    cell_pairs = [np.column_stack([np.arange(n_cells), np.arange(n_cells)])]
     for off in _FORWARD:
         nb = keys + off
         c = ((nb[:, 0] + 1) * span[1] + nb[:, 1] + 1) * span[2] + nb[:, 2] + 1
-        pos = np.clip(np.searchsorted(sorted_code, c), 0, len(code) - 1)
+        pos = np.clip(np.searchsorted(sorted_code, c), 0, n_cells - 1)
         hit = sorted_code[pos] == c
-        edges.append(np.column_stack([np.flatnonzero(hit), order[pos[hit]]]))
-    return inv, np.concatenate(edges) if edges else np.zeros((0, 2), np.int64)
+        cell_pairs.append(np.column_stack([np.flatnonzero(hit), order[pos[hit]]]))
+    cp = np.concatenate(cell_pairs)
+    edges = []
+    for i in range(kmax):
+        for j in range(kmax):
+            a, b = slots[cp[:, 0], i], slots[cp[:, 1], j]
+            ok = (a >= 0) & (b >= 0)
+            same = cp[:, 0] == cp[:, 1]
+            ok &= ~same | (a < b)
+            edges.append(np.column_stack([a[ok], b[ok]]))
+    return patch, np.concatenate(edges)
 
 
 def _merge_small(labels: np.ndarray, edges: np.ndarray, weight: np.ndarray,
@@ -478,7 +520,7 @@ def convexity_segments(points: np.ndarray, normals: np.ndarray, *,
     n = len(points)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    patch, edges = _patches(points, params.supervoxel)
+    patch, edges = _patches(points, normals, params.supervoxel)
     m = int(patch.max()) + 1
     count = np.bincount(patch, minlength=m).astype(np.float64)
     cen = np.stack([np.bincount(patch, weights=points[:, i], minlength=m) for i in range(3)],
@@ -488,11 +530,20 @@ def convexity_segments(points: np.ndarray, normals: np.ndarray, *,
     nrm = nsum / np.maximum(np.linalg.norm(nsum, axis=1, keepdims=True), 1e-12)
     a, b = edges[:, 0], edges[:, 1]
     d = cen[a] - cen[b]
-    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    dist = np.linalg.norm(d, axis=1)
+    d /= np.maximum(dist[:, None], 1e-12)
     convex = np.einsum("ij,ij->i", nrm[a] - nrm[b], d) > 0
     flat = np.einsum("ij,ij->i", nrm[a], nrm[b]) > np.cos(
         np.radians(params.concavity_tolerance_deg))
-    join = convex | flat
+    # LCCP's sanity criterion: a convex-looking connection whose centre offset runs
+    # along the intersection line of the two patch planes is a singular configuration
+    # (patches side by side across an edge they do not share); treat it as concave.
+    s = np.cross(nrm[a], nrm[b])
+    s_len = np.linalg.norm(s, axis=1)
+    along = np.abs(np.einsum("ij,ij->i", s, d)) / np.maximum(s_len, 1e-12)
+    singular = (s_len > 1e-3) & (along > np.cos(np.radians(params.sanity_angle_deg)))
+    near = dist < params.patch_adjacency * params.supervoxel
+    join = near & (flat | (convex & ~singular))
     graph = coo_matrix((np.ones(int(join.sum())), (a[join], b[join])), shape=(m, m))
     _, comp = connected_components(graph, directed=False)
     comp = _merge_small(comp, edges, count, params.min_segment_points)
@@ -536,6 +587,28 @@ def _circle_fit(xy: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(np.sqrt(max(r2, 0.0)))
 
 
+def _fit_box(p: np.ndarray) -> Primitive:
+    """Minimum-volume oriented bounding box (trimesh) with edges sorted longest first."""
+    import trimesh
+
+    try:
+        T_box_world, ext = trimesh.bounds.oriented_bounds(p)
+    except Exception:  # noqa: BLE001 - degenerate (planar, collinear) point sets
+        T_box_world, ext = np.eye(4), np.ptp(p, axis=0)
+        T_box_world[:3, 3] = -(p.min(axis=0) + p.max(axis=0)) / 2
+    R = T_box_world[:3, :3].T
+    centre = R @ (-T_box_world[:3, 3])
+    order = np.argsort(-np.asarray(ext))
+    R, ext = R[:, order], np.asarray(ext, dtype=np.float64)[order]
+    if np.linalg.det(R) < 0:
+        R[:, 2] *= -1
+    local = (p - centre) @ R
+    q = np.abs(local) - ext / 2
+    inside = np.minimum(np.max(q, axis=1), 0.0)
+    d = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.abs(inside)
+    return Primitive("box", centre, R, ext, float(np.sqrt(np.mean(d ** 2))))
+
+
 def fit_primitive(points: np.ndarray) -> Primitive:
     """Fit a cylinder, a box and a sphere to ``points`` (N, 3) and keep the best.
 
@@ -557,19 +630,15 @@ def fit_primitive(points: np.ndarray) -> Primitive:
     lo, hi = np.percentile(local, [2, 98], axis=0)
     ext = np.maximum(hi - lo, 1e-6)
     scale = float(ext.max())
-    # box: distance to the nearest face of the percentile box
-    half = ext / 2
-    mid = (hi + lo) / 2
-    q = np.abs(local - mid) - half
-    inside = np.minimum(np.max(q, axis=1), 0.0)
-    box_d = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.abs(inside)
-    box_res = float(np.sqrt(np.mean(box_d ** 2)))
-    box = Primitive("box", c + axes @ mid, axes, ext, box_res)
+    # box: the minimum-volume oriented box (PCA axes are arbitrary for a cube),
+    # scored by the distance of the points to its nearest face
+    box = _fit_box(p)
+    box_res = box.residual
     # cylinder along the longest axis
     cen2, r = _circle_fit(local[:, 1:])
     cyl_d = np.abs(np.linalg.norm(local[:, 1:] - cen2, axis=1) - r)
     cyl_res = float(np.sqrt(np.mean(cyl_d ** 2)))
-    cyl_center = c + axes @ np.array([mid[0], cen2[0], cen2[1]])
+    cyl_center = c + axes @ np.array([(hi[0] + lo[0]) / 2, cen2[0], cen2[1]])
     cyl = Primitive("cylinder", cyl_center, axes, np.array([ext[0], 2 * r, 2 * r]), cyl_res)
     # sphere
     A = np.column_stack([2 * local, np.ones(len(local))])
@@ -677,7 +746,7 @@ def _residual_split(points: np.ndarray, up: np.ndarray | None,
         rms = float(np.sqrt(np.mean(np.sort(dist)[: int(0.8 * len(dist))] ** 2)))
         if best is None or rms / r < best[0]:
             best = (rms / r, rms, dist)
-    if best is None or best[0] > 0.15:
+    if best is None or best[0] > params.cylinder_fit:
         return None
     out = best[2] > max(4 * best[1], params.residual_split)
     if not params.min_segment_points <= out.sum() <= 0.5 * len(points):
