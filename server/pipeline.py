@@ -441,3 +441,57 @@ def demo_summary(store: Store, hand: str) -> dict:
     for g in grasps:
         summary[by_object[g.object_id]]["grasps"] += 1
     return summary
+
+
+# -- rendering ----------------------------------------------------------------
+
+PART_COLOURS = np.array([[0.85, 0.37, 0.01], [0.12, 0.47, 0.71], [0.20, 0.63, 0.17],
+                         [0.58, 0.40, 0.74], [0.89, 0.10, 0.11], [0.65, 0.34, 0.16]])
+"""Colour of the k-th part of a category's vocabulary (unlabelled faces are grey)."""
+
+
+def grasp_from_row(row):
+    """A ``planner.grasp_planner.Grasp`` in the object frame from a stored ``GraspRow``."""
+    from planner.contacts import Contacts
+    from planner.grasp_planner import Grasp
+
+    T_obj_part = row.T_object_part if row.T_object_part is not None else np.eye(4)
+    contacts = Contacts(row.contact_points, row.contact_normals).transformed(T_obj_part)
+    return Grasp(
+        T_part_tcp=row.T_part_tcp, T_obj_tcp=T_obj_part @ row.T_part_tcp, joints=row.joints,
+        contacts=contacts, epsilon=row.epsilon, force_closure=row.force_closure,
+        seed=row.seed if row.seed is not None else -1, candidate=-1, part=row.part_name,
+        hand=row.hand, fingers=0, volume=0.0,
+    )
+
+
+def face_colours(store: Store, object_id: int, segmentation_id: int | None = None) -> np.ndarray:
+    """(F, 3) float RGB per face: its part's colour in category order, grey if unlabelled."""
+    obj = store.get_object(object_id)
+    seg_id = segmentation_id or obj.current_segmentation_id
+    colours = np.full((obj.n_faces, 3), 0.7)
+    if seg_id is None:
+        return colours
+    face_part, names = store.face_parts(seg_id)
+    vocabulary = categories.get(obj.category).part_names
+    for k, name in enumerate(names):
+        if name in vocabulary:
+            colours[face_part == k] = PART_COLOURS[vocabulary.index(name) % len(PART_COLOURS)]
+    return colours
+
+
+def render_grasp(store: Store, object_id: int, grasp_id: int, path, *, width: int = 800,
+                 height: int = 600):
+    """Draw a stored grasp (hand, contacts, coloured parts) on its object as a PNG."""
+    from planner.render import render_grasp_png
+
+    row = store.get_grasp(grasp_id)
+    if row.object_id != object_id:
+        raise ValueError(f"grasp {grasp_id} belongs to object {row.object_id}, not {object_id}")
+    if not (64 <= width <= 4096 and 64 <= height <= 4096):
+        raise ValueError("--width and --height must be between 64 and 4096 pixels")
+    vertices, faces = store.object_mesh(object_id)
+    return render_grasp_png(
+        vertices, faces, load_hand(store, row.hand), grasp_from_row(row), path,
+        face_colours=face_colours(store, object_id, row.segmentation_id), size=(width, height),
+    )

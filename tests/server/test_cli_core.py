@@ -216,3 +216,57 @@ def test_segment_rejects_bad_parameters(capsys, tmp_path, option, value, message
                        str(tmp_path / "o.json"), option, value)
     assert code == 2 and message in err
     assert not (tmp_path / "o.json").exists()
+
+
+@pytest.fixture()
+def labelled_hammer(home):
+    """A store with one generated hammer whose ground-truth parts are its labels."""
+    from planner import dataset
+    from server import pipeline
+
+    obj = dataset.generate_object("hammer", 1, 0, resolution=24)
+    home.mkdir(parents=True)
+    with Store(home / "partgrasp.sqlite") as store:
+        pipeline.store_generated(store, [obj])
+        object_id = store.find_object(obj.name).id
+        pipeline.segment_ground_truth(store, object_id)
+    return object_id
+
+
+def test_plan_then_render(capsys, home, tmp_path, labelled_hammer):
+    from PIL import Image
+
+    report_path = tmp_path / "plan.json"
+    code, out, err = run(capsys, "plan", "--object", str(labelled_hammer), "--part", "handle",
+                         "--hand", "panda", "--grasps", "2", "--seed", "1", "--json",
+                         str(report_path))
+    assert code == 0, err
+    report = json.loads(report_path.read_text())
+    assert len(report["grasps"]) == 2
+    assert all(g["force_closure"] and g["epsilon"] > 0 for g in report["grasps"])
+    with Store(home / "partgrasp.sqlite") as store:
+        stored = store.list_grasps(object_id=labelled_hammer)
+    assert [g.id for g in stored] == [g["id"] for g in report["grasps"]]
+    assert all(g.seed == 1 and g.part_name == "handle" for g in stored)
+
+    png = tmp_path / "g.png"
+    code, _, err = run(capsys, "render", "--object", str(labelled_hammer), "--grasp",
+                       str(stored[0].id), "--png", str(png), "--width", "320", "--height", "240")
+    assert code == 0, err
+    pixels = np.asarray(Image.open(png).convert("RGB")).reshape(-1, 3).astype(int)
+    handle_blue = np.abs(pixels - [31, 120, 181]).sum(axis=1) < 40
+    head_orange = np.abs(pixels - [217, 94, 3]).sum(axis=1) < 40
+    assert handle_blue.sum() > 100 and head_orange.sum() > 20  # both parts drawn in colour
+
+    code, _, err = run(capsys, "render", "--object", str(labelled_hammer), "--grasp", "999",
+                       "--png", str(png))
+    assert code == 2 and "999" in err
+
+
+def test_plan_refuses_unknown_part_and_hand(capsys, home, labelled_hammer):
+    code, _, err = run(capsys, "plan", "--object", str(labelled_hammer), "--part", "blade",
+                       "--hand", "panda", "--grasps", "1")
+    assert code == 2 and "no part 'blade'" in err
+    code, _, err = run(capsys, "plan", "--object", str(labelled_hammer), "--part", "handle",
+                       "--hand", "claw9000", "--grasps", "1")
+    assert code == 2 and "claw9000" in err
