@@ -147,3 +147,66 @@ def test_new_part_name_and_proposal_for_an_unlabelled_instance(view, objects):
     view.select_segment(0)
     assert view.assign_part("claw").ok
     assert view.session.part_of(0).name == "claw"
+
+
+def test_click_drag_brush_paints_the_faces_under_the_pointer(view, objects):
+    from types import SimpleNamespace
+
+    obj = _hammer(view, 0)
+    view.select_object(obj.id)
+    gt = objects[0]
+    head, handle = gt.part_names.index("head"), gt.part_names.index("handle")
+    view.select_segment(head)
+    view.set_mode("brush")
+    view.radius_sl.value = 5
+    centres = gt.vertices[gt.faces].mean(axis=1)
+    normals = np.cross(*(gt.vertices[gt.faces][:, k] - gt.vertices[gt.faces][:, 0]
+                         for k in (1, 2)))
+    # Handle faces facing -y, low on the handle: drag the pointer over them from the front.
+    cand = np.flatnonzero((gt.face_part == handle) & (normals[:, 1] < 0)
+                          & (centres[:, 2] < 0.1))[:3]
+    camera = SimpleNamespace(position=(0.0, -1.0, 0.05))
+    client = SimpleNamespace(camera=camera)
+    for phase, face in zip(("start", "update", "end"), cand, strict=True):
+        # end_position: a point on the ray from the camera through the face centre.
+        p = np.asarray(camera.position) + 0.5 * (centres[face] - camera.position)
+        view._on_segment_drag(handle, SimpleNamespace(phase=phase, client=client,
+                                                      end_position=tuple(p)))
+    seg = np.asarray(view.session.face_segment)
+    painted = (seg == view.selected) & (gt.face_part == handle)
+    assert painted[cand].all()
+    assert view.session.segmentation.mode == "tutor_edit"
+    # Only faces within the radius of the three hit points moved.
+    dist = np.min(np.linalg.norm(centres[:, None] - centres[cand][None], axis=2), axis=1)
+    assert not painted[dist > 0.02].any()
+
+
+def test_rerun_with_other_values_then_accept(view, store_path):
+    obj = _hammer(view, 3)
+    view.select_object(obj.id)
+    before = view.session.segmentation.id
+    view.rerun(2, 0.5)
+    segment, sdf, proposal, params = view.candidate
+    assert params == {"clusters": 2, "smoothing": 0.5}
+    assert len(view.candidate_mesh.handles) == segment.max() + 1  # shown beside the current
+    assert view.session.segmentation.id == before  # nothing stored before accepting
+    assert set(proposal.values()) <= {"head", "handle", None}
+    assert view.accept_rerun().ok
+    seg = Store(store_path).current_segmentation(obj.id)
+    assert seg.id != before and seg.mode == "tutor_edit"
+    assert seg.params["clusters"] == 2 and seg.params["from_segmentation"] == before
+    np.testing.assert_array_equal(seg.face_segment, segment)
+    assert view.candidate is None and not view.candidate_mesh.handles
+
+
+def test_proposal_falls_back_to_part_mapping_without_labelled_instances(view, objects):
+    from annotator.proposal import propose_parts
+
+    mug = view.store.list_objects("mug")[0]
+    seg = view.store.current_segmentation(mug.id)
+    proposal, source = propose_parts(view.store, mug.id)
+    assert source == "part_mapping"
+    assert set(proposal) == set(range(seg.n_segments))
+    gt = objects[4]
+    body = gt.part_names.index("body")
+    assert proposal[body] == "body"  # the big container segment is recognised
