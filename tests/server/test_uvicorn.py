@@ -44,3 +44,42 @@ def test_real_server_and_example_client(tmp_path, capsys):
         assert np.isclose(float(lines[0][3]), 0.9)
         assert robot.main(["--url", srv.url, "--key", "pg_wrong"]) == 1
         assert "401" in capsys.readouterr().err
+
+
+def test_partgrasp_serve_logs_addresses_and_stops_on_ctrl_c(tmp_path):
+    """`partgrasp serve` on free ports: API and UI in one process, clean exit on SIGINT."""
+    import re
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "--home", str(tmp_path / "home"), "serve",
+         "--api-port", "0", "--ui-port", "0"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines, api = [], None
+        deadline = time.monotonic() + 60
+        while api is None and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            m = re.search(r"REST API on (http://127\.0\.0\.1:\d+/)", line)
+            api = m.group(1) if m else None
+        assert api is not None, "".join(lines)
+        ui = re.search(r"labelling UI on (http://127\.0\.0\.1:\d+/)", "".join(lines))
+        assert ui is not None, "".join(lines)
+        with httpx.Client(base_url=api, timeout=30) as client:
+            assert client.get("/health").json()["ui"] is True
+            r = client.get("/ui", follow_redirects=False)
+            assert r.status_code == 307 and r.headers["location"] == ui.group(1)
+        assert httpx.get(ui.group(1), timeout=30).status_code == 200  # viser answers
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert "labelling UI stopped" in out and "REST API stopped" in out
