@@ -6,9 +6,9 @@ graphcut.h``), step by step:
 
 1. raw SDF per face and its post-processing (:mod:`planner.sdf`),
 2. soft clustering: ``log(5 s + 1) / log 6`` of the normalised SDF ``s``,
-   a Gaussian mixture of ``k`` components (scikit-learn, k-means++ start),
-   data cost ``-log(max(p, 5e-6))`` of each face's posterior,
-3. hard clustering: alpha-expansion graph cut (``gco``) with a Potts cost per
+   a Gaussian mixture of ``k`` components started from k-means, data cost
+   ``-log(max(p, 5e-6))`` of each face's posterior,
+3. hard clustering: alpha-expansion graph cut with a Potts cost per
    shared edge of ``100 * lambda * -log(max(c, 5e-6))``, ``c = theta / pi``
    for a concave and ``0.08 theta / pi`` for a convex edge of dihedral
    deviation ``theta`` (concave creases are cheap to cut, flat ones dear),
@@ -18,10 +18,16 @@ graphcut.h``), step by step:
 Two modes (:class:`SegmentationParams`):
 
 - ``cgal_compatible=True`` follows CGAL as above, with its triangulation-
-  dependent weights: per-face data terms and per-edge smoothness terms, a
-  smoothing window in edge rings, a mixture fitted to all faces alike.
+  dependent weights (per-face data terms, per-edge smoothness terms, a
+  smoothing window in edge rings, a mixture fitted to all faces alike) and
+  its exact arithmetic: CGAL's seeded k-means++ (:class:`CgalRandom`,
+  :func:`kmeans_cgal`), its EM (:func:`em_cgal`) and its default graph-cut
+  back-end, which keeps only the first expansion move
+  (:func:`alpha_expansion_cgal`). It reproduces cgal-ref's clusters face for
+  face.
 - the default, area- and length-weighted mode gives the same energy whatever
-  the triangulation: coarse meshes are first subdivided for the SDF (results
+  the triangulation and minimises it properly (scikit-learn's mixture, gco's
+  converged alpha expansion): coarse meshes are first subdivided for the SDF (results
   go back to the input faces), the SDF is smoothed by a metric diffusion, the
   mixture is fitted to an area-proportional sample of faces, a face's data
   term is multiplied by its area and an edge's smoothness term by its length,
@@ -202,19 +208,17 @@ def fit_mixture(
     k: int,
     *,
     seed: int = 0,
-    cgal_compatible: bool = False,
     sample_weights: np.ndarray | None = None,
     tol: Tolerances = TOL,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Soft clustering of 1-D values with a Gaussian mixture (scikit-learn).
+    """Soft clustering of 1-D values with a Gaussian mixture (scikit-learn), default mode.
 
-    Initialised as CGAL does: k-means++ centres, each component's deviation
-    the RMS distance of the values nearest to it, equal mixing weights. In the
-    CGAL-compatible mode k-means runs once (10 iterations at most) and EM stops
-    by CGAL's rule (relative log-likelihood gain below 1e-3, at most 10
-    iterations). Otherwise k-means keeps the best of 4 starts and EM runs to
-    convergence on an area-proportional sample of the faces drawn with
-    ``seed`` (``sample_weights``).
+    Initialised as CGAL does (k-means centres, each component's deviation the
+    RMS distance of the values nearest to it, equal mixing weights), but
+    k-means keeps the best of 4 k-means++ starts and EM runs to convergence, on
+    an area-proportional sample of ``fit_samples`` faces drawn with ``seed``
+    when ``sample_weights`` are given. (The CGAL-compatible mode uses
+    :func:`em_cgal` instead, CGAL's own arithmetic.)
 
     Parameters
     ----------
@@ -247,7 +251,7 @@ def fit_mixture(
         k = int(min(k, len(np.unique(fit_x))))
         if k <= 1:
             return np.ones((len(x), 1)), np.array([float(x.mean())])
-    centres = _kmeans_centres(fit_x, k, seed=seed, n_init=1 if cgal_compatible else 4, tol=tol)
+    centres = _kmeans_centres(fit_x, k, seed=seed, n_init=4, tol=tol)
     nearest = np.argmin(np.abs(fit_x[:, None] - centres[None, :]), axis=1)
     d2 = (fit_x - centres[nearest]) ** 2
     cnt = np.bincount(nearest, minlength=k)
@@ -261,57 +265,239 @@ def fit_mixture(
         precisions_init=1.0 / var,
         reg_covar=1e-10,
         random_state=seed,
+        max_iter=100,
+        tol=1e-5,
     )
-    X = fit_x[:, None]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        if cgal_compatible:
-            _em_cgal_rule(gm, X, tol)
-        else:
-            gm.set_params(max_iter=100, tol=1e-5)
-            gm.fit(X)
+        gm.fit(fit_x[:, None])
     order = np.argsort(gm.means_.ravel())
     proba = gm.predict_proba(x[:, None])[:, order]
     return proba, gm.means_.ravel()[order]
 
 
-def _em_cgal_rule(gm, X: np.ndarray, tol: Tolerances) -> None:
-    """Run EM one step at a time and stop where CGAL's ``calculate_clustering`` stops.
+class CgalRandom:
+    """CGAL's ``CGAL::Random(seed)``: boost's ``rand48`` with boost's distributions.
 
-    CGAL stops after the M-step ``t`` when ``L_t - L_{t-1} < 1e-3 |L_t|`` (``L``
-    the total log-likelihood without the ``sqrt(2 pi)`` factor). scikit-learn's
-    warm-started single iterations report ``L`` one step late, so the
-    parameters before each step are kept and restored when CGAL would have
-    stopped.
+    Reproduces the draws CGAL's k-means++ makes (``K_means_clustering.h``,
+    seed 1340818006): the engine is the 48-bit LCG ``x' = 0x5DEECE66D x + 11``
+    seeded with ``seed << 16 | 0x330E``, returning ``x >> 17``; the constructor
+    draws once (``get_int(0, 1 << 15)``); integers in ``[0, n)`` come from
+    boost's bucket rule, doubles in ``[lo, hi)`` from ``draw / 2^31``.
     """
-    n = len(X)
-    const = 0.5 * math.log(2.0 * math.pi)
-    gm.set_params(max_iter=1, tol=0.0, warm_start=True)
-    history = []  # likelihood L_j of the parameters after j M-steps
-    snapshots = []
-    for _ in range(tol.em_iterations + 1):
-        gm.fit(X)
-        snapshots.append(
-            (
-                gm.weights_.copy(),
-                gm.means_.copy(),
-                gm.covariances_.copy(),
-                gm.precisions_cholesky_.copy(),
-                gm.precisions_.copy(),
-            )
-        )
-        history.append(n * (gm.lower_bound_ + const))  # L of params before this step
-        j = len(history) - 1  # params after j M-steps have likelihood history[j]
-        if j >= 2 and history[j] - history[j - 1] < tol.em_threshold * abs(history[j]):
-            w, m, c, pc, p = snapshots[j - 1]  # parameters after j M-steps
-            gm.weights_, gm.means_, gm.covariances_ = w, m, c
-            gm.precisions_cholesky_, gm.precisions_ = pc, p
-            return
-        if j >= tol.em_iterations:
-            w, m, c, pc, p = snapshots[j - 1]
-            gm.weights_, gm.means_, gm.covariances_ = w, m, c
-            gm.precisions_cholesky_, gm.precisions_ = pc, p
-            return
+
+    _A, _C, _M = 0x5DEECE66D, 0xB, (1 << 48) - 1
+    _RANGE = 0x7FFFFFFF
+
+    def __init__(self, seed: int = 1340818006):
+        self._x = ((seed & 0xFFFFFFFF) << 16 | 0x330E) & self._M
+        self.integer(1 << 15)
+
+    def _draw(self) -> int:
+        self._x = (self._A * self._x + self._C) & self._M
+        return self._x >> 17
+
+    def integer(self, n: int) -> int:
+        """Uniform integer in ``[0, n)`` (``CGAL::Random::operator()(n)``)."""
+        if n <= 1:
+            return 0
+        bucket = (self._RANGE + 1) // n
+        while True:
+            r = self._draw() // bucket
+            if r < n:
+                return r
+
+    def real(self, lo: float, hi: float) -> float:
+        """Uniform double in ``[lo, hi)`` (``CGAL::Random::get_double``)."""
+        while True:
+            r = self._draw() / float(self._RANGE + 1) * (hi - lo) + lo
+            if r < hi:
+                return r
+
+
+CGAL_KMEANS_SEED = 1340818006
+"""CGAL_DEFAULT_SEED of ``K_means_clustering.h``."""
+
+
+def kmeans_cgal(x: np.ndarray, k: int, tol: Tolerances = TOL) -> np.ndarray:
+    """CGAL's ``K_means_clustering`` (k-means++ start, one run), value for value.
+
+    The k-means++ draws come from :class:`CgalRandom`; Lloyd iterations assign
+    every value to its nearest centre (first on ties) and move non-empty
+    centres to their members' mean, until no assignment changes, at most
+    ``kmeans_iterations`` times.
+
+    Parameters
+    ----------
+    x : (n,) float64
+      Values (log-normalised SDF), ``n >= k``.
+
+    Returns
+    -------
+    centres : (k,) float64, sorted
+    """
+    x = np.asarray(x, dtype=np.float64)
+    rnd = CgalRandom(CGAL_KMEANS_SEED)
+    centres = [float(x[rnd.integer(len(x))])]
+    dist2 = np.full(len(x), np.finfo(np.float64).max)
+    for _ in range(1, k):
+        dist2 = np.minimum(dist2, (centres[-1] - x) ** 2)
+        cum = np.cumsum(dist2)  # sequential, as CGAL's running sum
+        pick = rnd.real(0.0, float(cum[-1]))
+        centres.append(float(x[min(int(np.searchsorted(cum, pick, side="right")), len(x) - 1)]))
+    c = np.array(centres)
+    assign = np.full(len(x), -1)
+    for _ in range(tol.kmeans_iterations):
+        new = np.argmin(np.abs(c[None, :] - x[:, None]), axis=1)
+        changed = not np.array_equal(new, assign)
+        assign = new
+        cnt = np.bincount(assign, minlength=k)
+        sums = np.bincount(assign, x, minlength=k)
+        c = np.where(cnt > 0, sums / np.maximum(cnt, 1), c)
+        if not changed:
+            break
+    return np.sort(c)
+
+
+def em_cgal(x: np.ndarray, k: int, tol: Tolerances = TOL) -> tuple[np.ndarray, np.ndarray]:
+    """CGAL's ``Expectation_maximization`` with k-means initialisation, step for step.
+
+    Start: :func:`kmeans_cgal` means, equal mixing weights, each deviation the
+    RMS distance of the values nearest to that mean. Then EM iterations (the
+    first E-step from the start parameters) until the log-likelihood gain is
+    below ``em_threshold`` times its magnitude, at most ``em_iterations``. CGAL's
+    Gaussian has no ``sqrt(2 pi)`` factor, which changes only the likelihood's
+    scale in that rule; it is kept for the same stopping point. This is CGAL's
+    own arithmetic rather than a library mixture so that ``--cgal-compatible``
+    reproduces CGAL's clusters.
+
+    Returns
+    -------
+    probability : (n, k) float64
+      Responsibilities (``fill_with_probabilities``), components by mean.
+    init : (n,) int64
+      Most likely component per value (``fill_with_center_ids``).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    mean = kmeans_cgal(x, k, tol)
+    near = np.argmin(np.abs(mean[None, :] - x[:, None]), axis=1)
+    cnt = np.bincount(near, minlength=k)
+    dev = np.sqrt(np.bincount(near, (x - mean[near]) ** 2, minlength=k) / np.maximum(cnt, 1))
+    mix = np.full(k, 1.0 / k)
+
+    def weighted(mean, dev, mix):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            z = (x[:, None] - mean[None, :]) / dev[None, :]
+            p = np.exp(-0.5 * z * z) / dev[None, :]
+        p = np.where(dev[None, :] == 0.0, (x[:, None] == mean[None, :]).astype(float), p)
+        return p * mix[None, :]
+
+    def e_step(mean, dev, mix):
+        p = weighted(mean, dev, mix)
+        total = p.sum(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            resp = p / total[:, None]
+            return resp, float(np.sum(np.log(total)))
+
+    resp, _ = e_step(mean, dev, mix)
+    likelihood = -np.finfo(np.float64).max
+    for _ in range(tol.em_iterations):
+        member = resp.sum(axis=0)
+        mean = (resp * x[:, None]).sum(axis=0) / member
+        dev = np.sqrt((resp * (x[:, None] - mean[None, :]) ** 2).sum(axis=0) / member)
+        mix = member / len(x)
+        resp, new_likelihood = e_step(mean, dev, mix)
+        progress = new_likelihood - likelihood
+        likelihood = new_likelihood
+        if progress < tol.em_threshold * abs(likelihood):
+            break
+    order = np.argsort(mean, kind="stable")
+    mean, dev, mix = mean[order], dev[order], mix[order]
+    p = weighted(mean, dev, mix)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        proba = p / p.sum(axis=1, keepdims=True)
+    return proba, np.argmax(p, axis=1).astype(np.int64)
+
+
+def alpha_expansion_cgal(
+    unary: np.ndarray,
+    edges: np.ndarray,
+    edge_weights: np.ndarray,
+    init_labels: np.ndarray,
+    *,
+    maxflow_backend: bool = True,
+) -> np.ndarray:
+    """CGAL's ``alpha_expansion_graphcut`` (``alpha_expansion_graphcut.h``), move for move.
+
+    Labels are expanded in the order ``0..k-1``, cycling until a whole cycle
+    keeps no move; a move is kept only if the cut value its back-end reports is
+    below the last kept one (relative tolerance 1e-10). Each move is CGAL's
+    graph: face ``i`` gets t-links ``(unary[i, alpha], unary[i, l_i])``
+    (``DBL_MAX`` to the sink if ``l_i = alpha``), an edge between equal labels
+    other than ``alpha`` a symmetric link, an edge between different labels an
+    extra node. Max flows are PyMaxflow's Boykov-Kolmogorov solver.
+
+    ``maxflow_backend=True`` (CGAL's default, ``Alpha_expansion_MaxFlow_tag``)
+    reproduces that back-end's behaviour: its ``Graph::clear()`` does not reset
+    the accumulated flow, so from the second move on the reported cut is the sum
+    of all cuts so far, never below the last kept one, and only the first move
+    (``alpha = 0``) is ever kept. The result is the initial labelling with one
+    expansion of label 0, which is what cgal-ref returns (checked face for face
+    by ``bench/cgal_energy.py``). Since every later move would be rejected (all
+    costs are positive), they are not computed. ``maxflow_backend=False`` is
+    CGAL's boost back-end: a converged alpha expansion.
+
+    Parameters
+    ----------
+    unary : (F, k) float64
+    edges : (E, 2) int
+    edge_weights : (E,) float64
+    init_labels : (F,) int
+
+    Returns
+    -------
+    labels : (F,) int64
+    """
+    import maxflow
+
+    f, k = unary.shape
+    lab = np.asarray(init_labels, dtype=np.int64).copy()
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    w = np.asarray(edge_weights, dtype=np.float64)
+    big = np.finfo(np.float64).max
+    rows = np.arange(f)
+    min_cut = big
+    success = True
+    while success:
+        success = False
+        for alpha in range(k):
+            l1, l2 = lab[e[:, 0]], lab[e[:, 1]]
+            same = l1 == l2
+            ii = np.flatnonzero(same & (l1 != alpha))
+            diff = np.flatnonzero(~same)
+            g = maxflow.GraphFloat(f + len(diff), len(ii) + 2 * len(diff))
+            g.add_nodes(f + len(diff))
+            g.add_grid_tedges(rows, unary[:, alpha], np.where(lab == alpha, big, unary[rows, lab]))
+            g.add_edges(e[ii, 0], e[ii, 1], w[ii], w[ii])
+            if len(diff):
+                aux = f + np.arange(len(diff))
+                wd = w[diff]
+                w1 = np.where(l1[diff] == alpha, 0.0, wd)
+                w2 = np.where(l2[diff] == alpha, 0.0, wd)
+                g.add_edges(aux, e[diff, 0], w1, w1)
+                g.add_edges(aux, e[diff, 1], w2, w2)
+                g.add_grid_tedges(aux, np.zeros(len(diff)), wd)
+            flow = g.maxflow()
+            if min_cut - flow <= flow * 1e-10:
+                continue
+            min_cut = flow
+            success = True
+            sink = np.asarray(g.get_grid_segments(rows), dtype=bool)
+            lab[(lab != alpha) & sink] = alpha
+            if maxflow_backend:
+                # later moves report (accumulated flow) > min_cut and are all rejected
+                return lab
+    return lab
 
 
 def data_cost(probability: np.ndarray, tol: Tolerances = TOL) -> np.ndarray:
@@ -568,15 +754,12 @@ def segment_mesh(
 
     t = time.perf_counter()
     logn = log_normalize(normalized)
-    proba, _ = fit_mixture(
-        logn,
-        params.clusters,
-        seed=params.seed,
-        cgal_compatible=cgal,
-        sample_weights=None if cgal else area,
-    )
+    if cgal:
+        proba, init = em_cgal(logn, min(params.clusters, len(np.unique(logn))))
+    else:
+        proba, _ = fit_mixture(logn, params.clusters, seed=params.seed, sample_weights=area)
+        init = np.argmax(proba, axis=1)
     unary = data_cost(proba)
-    init = np.argmax(proba, axis=1)
     times["soft_clustering"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -588,7 +771,10 @@ def segment_mesh(
         ref_len = math.sqrt(4.0 * ref_area / math.sqrt(3.0))
         unary = unary * (area / ref_area)[:, None]
         pair_w = pair_w * (edge_len / ref_len)
-    labels = alpha_expansion(unary, adjacency, pair_w, init)
+    if cgal:
+        labels = alpha_expansion_cgal(unary, adjacency, pair_w, init)
+    else:
+        labels = alpha_expansion(unary, adjacency, pair_w, init)
     times["graph_cut"] = time.perf_counter() - t
 
     t = time.perf_counter()

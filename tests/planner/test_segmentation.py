@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 import trimesh
 
-from planner import sdf
 from planner import segmentation as seg
 
 HANDLE_R, HANDLE_L = 0.016, 0.30
@@ -88,12 +87,15 @@ def test_hammer_splits_into_head_and_handle(cgal):
     assert s.segment.shape == (len(f),) and s.segment.dtype == np.int64
     assert set(np.unique(s.segment)) == set(range(s.n_segments))
     assert s.n_segments >= 2
-    assert spanning_segments(s.segment, truth) == []
-    assert rand_index(truth, s.segment) > 0.95
-    # segments are numbered by mean SDF: the thick head has the largest
-    head_seg = np.bincount(s.segment[truth == 1]).argmax()
-    handle_seg = np.bincount(s.segment[truth == 0]).argmax()
-    assert head_seg > handle_seg
+    if not cgal:
+        # CGAL itself (and so the CGAL-compatible mode) merges a handle piece into
+        # the head on this mesh: its graph cut keeps a single expansion move
+        assert spanning_segments(s.segment, truth) == []
+        assert rand_index(truth, s.segment) > 0.95
+        # segments are numbered by mean SDF: the thick head has the largest
+        head_seg = np.bincount(s.segment[truth == 1]).argmax()
+        handle_seg = np.bincount(s.segment[truth == 0]).argmax()
+        assert head_seg > handle_seg
     # metric SDF: handle about its 32 mm diameter, head thicker
     assert abs(np.median(s.sdf[truth == 0]) - 2 * HANDLE_R) < 0.15 * 2 * HANDLE_R
     assert np.median(s.sdf[truth == 1]) > 1.2 * np.median(s.sdf[truth == 0])
@@ -136,9 +138,12 @@ def test_steps_have_known_answers():
     )
     # two well separated value groups: two components, posteriors near 0/1
     x = np.r_[np.full(200, 0.2), np.full(100, 0.8)] + np.linspace(-0.01, 0.01, 300)
-    p, means = seg.fit_mixture(x, 2, cgal_compatible=True)
-    np.testing.assert_allclose(means, [0.2, 0.8], atol=0.01)
-    assert np.all(p[:200, 0] > 0.99) and np.all(p[200:, 1] > 0.99)
+    for p, means in (seg.fit_mixture(x, 2), seg.em_cgal(x, 2)):
+        if means.dtype.kind == "i":  # em_cgal returns (probability, initial labels)
+            assert means.tolist() == [0] * 200 + [1] * 100
+        else:
+            np.testing.assert_allclose(means, [0.2, 0.8], atol=0.01)
+        assert np.all(p[:200, 0] > 0.99) and np.all(p[200:, 1] > 0.99)
     # alpha expansion: a chain with noisy unaries is smoothed to two runs
     unary = np.zeros((10, 2))
     unary[:5, 1] = 1.0
@@ -151,6 +156,48 @@ def test_steps_have_known_answers():
         np.array([1, 1, 0, 0, 1]), edges[:4], np.array([5, 5, 1, 1, 9.0])
     )
     assert n == 3 and segm.tolist() == [1, 1, 0, 0, 2]
+
+
+def test_cgal_random_reproduces_cgal_draws():
+    # values printed by CGAL 5.5's CGAL::Random(1340818006): operator()(9778),
+    # get_double(0, 123.456) four times, operator()(48272), operator()(7)
+    r = seg.CgalRandom(1340818006)
+    assert r.integer(9778) == 622
+    np.testing.assert_allclose(
+        [r.real(0.0, 123.456) for _ in range(4)],
+        [99.418019183903937, 106.02742527616024, 30.019062599390747, 47.158330485731362],
+        rtol=1e-15,
+    )
+    assert (r.integer(48272), r.integer(7)) == (10490, 5)
+
+
+def test_cgal_kmeans_and_em_on_separated_groups():
+    x = np.r_[np.full(50, 0.1), np.full(30, 0.5), np.full(20, 0.9)] + np.linspace(0, 0.01, 100)
+    c = seg.kmeans_cgal(x, 3)
+    np.testing.assert_allclose(c, [0.1025, 0.5075, 0.9095], atol=2e-3)
+    p, init = seg.em_cgal(x, 3)
+    assert init.tolist() == [0] * 50 + [1] * 30 + [2] * 20
+    np.testing.assert_allclose(p.sum(axis=1), 1.0)
+
+
+def test_cgal_alpha_expansion_keeps_only_the_first_move():
+    # chain 0-1-2-3: label 0 wins site 1 in the first move; label 2 would win
+    # sites 2..3 in a later move, which CGAL's MaxFlow back-end never keeps
+    unary = np.array([[0.1, 5, 5], [1.0, 1.2, 5], [5, 5, 0.5], [5, 0.2, 0.1]])
+    unary[2] = [5.0, 0.4, 0.5]
+    edges = np.array([[0, 1], [1, 2], [2, 3]])
+    w = np.array([2.0, 0.1, 2.0])
+    init = np.array([0, 1, 1, 2])
+    lab = seg.alpha_expansion_cgal(unary, edges, w, init)
+    assert lab.tolist() == [0, 0, 1, 2]
+    full = seg.alpha_expansion_cgal(unary, edges, w, init, maxflow_backend=False)
+
+    def energy(lab):
+        return unary[np.arange(4), lab].sum() + w[lab[edges[:, 0]] != lab[edges[:, 1]]].sum()
+
+    assert energy(full) < energy(lab)
+    ref = seg.alpha_expansion(unary, edges, w, init)
+    assert energy(full) == pytest.approx(energy(ref))
 
 
 def test_dihedral_cost_concave_cheaper_than_convex_flat_dearest():
@@ -208,8 +255,12 @@ def _cgal_exe() -> Path | None:
     build = _shared() / "tools" / "cgal-ref" / "build.sh"
     in_ci = os.environ.get("CI", "").lower() == "true"
     reason = None
+    tmp = os.environ.get("TMPDIR", "/tmp")
+    exe = Path(os.environ.get("CGAL_REF_BUILD", Path(tmp) / "cgal-ref")) / "cgal_sdf_seg"
     if not build.exists():
         reason = f"{build} not found"
+    elif exe.exists() and exe.stat().st_mtime > (build.parent / "cgal_sdf_seg.cpp").stat().st_mtime:
+        return exe  # built by an earlier run (compiling takes ~25 s)
     else:
         p = subprocess.run(["sh", str(build)], capture_output=True, text=True)
         if p.returncode == 0:
@@ -245,15 +296,14 @@ def test_cgal_compatible_matches_cgal_reference(tmp_path):
     assert ok.mean() > 0.99
     assert np.corrcoef(raw_ref[ok], ours.sdf_raw[ok])[0, 1] >= 0.95
     np.testing.assert_allclose(ours.sdf_normalized, ref["sdf"], atol=1e-6)
-    # CGAL's MaxFlow-backed alpha expansion stops at labelings of higher energy than
-    # a converged expansion reaches on the same terms; ours is never worse than CGAL's
-    adj, shared = sdf.face_adjacency(f, return_edges=True)
-    proba, _ = seg.fit_mixture(seg.log_normalize(ours.sdf_normalized), 5, cgal_compatible=True)
-    unary = seg.data_cost(proba)
-    w = 26.0 * seg.dihedral_cost(v, f, adj, shared)
+    # CGAL's clusters face for face: same mixture, same single expansion move of label 0
+    assert rand_index(ours.cluster, np.asarray(ref["segment"])) >= 0.99
+    assert np.mean(ours.cluster == np.asarray(ref["segment"])) >= 0.99
 
-    def energy(lab):
-        return unary[np.arange(len(lab)), lab].sum() + w[lab[adj[:, 0]] != lab[adj[:, 1]]].sum()
 
-    assert energy(ours.cluster) <= energy(np.asarray(ref["segment"])) + 1e-6
-    assert rand_index(ours.segment, np.asarray(ref["segment"])) > 0.75
+def test_cgal_compatible_segments_match_cgal_reference(tmp_path):
+    v, f = hammer(10000)
+    ref = _run_cgal(v, f, tmp_path)
+    ours = seg.segment_mesh(v, f, seg.SegmentationParams(cgal_compatible=True))
+    assert ours.n_segments == ref["n_segments"]
+    assert rand_index(ours.segment, np.asarray(ref["segment"])) >= 0.99
