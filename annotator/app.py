@@ -28,6 +28,7 @@ class ClientViews:
     client: object
     views: dict[str, object] = field(default_factory=dict)
     active: str = "Label"
+    build_s: float = 0.0  # server time to build the views and send the first scene
 
 
 class AnnotatorApp:
@@ -62,12 +63,15 @@ class AnnotatorApp:
 
     # -- clients ---------------------------------------------------------------------
     def _on_connect(self, client) -> None:
+        import time
+
         from annotator.category_view import CategoryView
         from annotator.grasps import GraspView, TransferView
         from annotator.jobs_view import JobsView
         from annotator.labelling import LabellingView
         from annotator.plots import PlotsView
 
+        t0 = time.perf_counter()
         cv = ClientViews(client)
         with self._lock:
             self.clients[client.client_id] = cv
@@ -81,6 +85,7 @@ class AnnotatorApp:
         cv.views["Jobs"] = JobsView(self, client)
         switch.on_click(lambda e: self.show_view(client.client_id, e.target.value))
         self.show_view(client.client_id, "Label")
+        cv.build_s = time.perf_counter() - t0
         self.fire("client_ready", client.client_id, cv)
 
     def _on_disconnect(self, client) -> None:

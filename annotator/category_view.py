@@ -60,7 +60,8 @@ class CategoryView:
             pos = np.array([x - v[:, 0].min(), 0.0, 0.0])
             x += width
             mesh = SegmentedMesh(self.app.server, self.client.scene,
-                                 f"{self.ROOT}/objects/{obj.id}", position=pos)
+                                 f"{self.ROOT}/objects/{obj.id}", position=pos,
+                                 on_click=lambda _k, _e, oid=obj.id: self.open_in_labelling(oid))
             if seg is None:
                 mesh.show(v, f, np.zeros(len(f), dtype=np.int32), 1,
                           segment_colors([None], vocab))
@@ -98,6 +99,12 @@ class CategoryView:
         self.table_md.content = "\n".join(lines)
         self.rows, self.flagged = rows, flagged
         return rows
+
+    def open_in_labelling(self, object_id: int) -> None:
+        """A click on an instance opens it in the labelling view (to fix its labels)."""
+        label = self.app.clients[self.client.client_id].views["Label"]
+        self.app.show_view(self.client.client_id, "Label")
+        label.select_object(object_id)
 
     def set_visible(self, visible: bool) -> None:
         first = visible and not self.visible and not self.meshes

@@ -45,9 +45,11 @@ CONE_HEIGHT_M = 0.012
 OUTCOME_COLORS = {"success": (40, 180, 60), "collision": (220, 40, 40),
                   "no force closure": (240, 150, 20)}
 """Colours of transfer outcomes."""
+NO_VALUE_COLOR = (150, 150, 155)
+"""Colour of a hand without the value chosen for colouring (e.g. T of a plain grasp)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ShownGrasp:
     """A hand drawn in the grasp view, with the numbers its click shows.
 
@@ -272,10 +274,13 @@ class GraspView:
             return []
         hand = pipeline.load_hand(self.store, self.hand_dd.value)
         key = self.color_dd.value
-        values = np.array([s.numbers.get(key, s.numbers.get("epsilon", 0.0)) if key == "T"
-                           else s.numbers.get("epsilon", 0.0) for s in self.shown], dtype=float)
-        lo, hi = float(values.min()), float(values.max())
-        colors = value_colors(values, lo, hi)
+        # T exists for templates (and grasps a template was made from); others stay grey.
+        values = np.array([s.numbers.get(key, np.nan) for s in self.shown], dtype=float)
+        known = np.isfinite(values)
+        lo, hi = (float(values[known].min()), float(values[known].max())) if known.any() \
+            else (0.0, 0.0)
+        colors = value_colors(np.where(known, values, lo), lo, hi)
+        colors[~known] = NO_VALUE_COLOR
         with self.app.server.atomic():
             for i, (s, c) in enumerate(zip(self.shown, colors, strict=True)):
                 hv, hf = posed_hand(hand, s.T_obj_tcp, s.joints)
@@ -311,7 +316,8 @@ class GraspView:
         self.extra = []
         if not self.contacts_cb.value or not self.shown:
             return
-        chosen = [self.selected] if self.selected in self.shown else self.shown
+        chosen = ([self.selected] if any(self.selected is s for s in self.shown)
+                  else self.shown)
         c = np.concatenate([s.contacts for s in chosen]) if chosen else np.zeros((0, 6))
         if len(c) == 0:
             return
@@ -350,7 +356,7 @@ def _template_numbers(t) -> dict:
             "sc (transfer success)": t.sc, "optimised": t.optimised}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TransferOutcome:
     """One template applied to one instance."""
 

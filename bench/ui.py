@@ -76,6 +76,7 @@ def main() -> None:
             first_render = time.perf_counter() - t0
             b.views = handle.app.clients[next(iter(handle.app.clients))]
             b.client_id = next(iter(handle.app.clients))
+            build_s = b.views.build_s
             b.dismiss_notifications()
             b.settle()
             view = b.views.views["Label"]
@@ -105,8 +106,8 @@ def main() -> None:
     load = os.getloadavg()[0]
     print(f"object: {n_faces} faces, 2 segments; load average {load:.1f} on "
           f"{os.cpu_count()} cores; software WebGL (SwiftShader), 1000x700 px")
-    print(f"page load to views built and scene sent (server side): "
-          f"{marks['ready'] - t0:.2f} s")
+    print(f"page load to views built and scene sent: {marks['ready'] - t0:.2f} s, of which "
+          f"the server's share (build views, send the 50k-face scene) {build_s:.2f} s")
     print(f"first render (browser, page load to both part colours on screen): {first_render:.2f} s"
           " (target < 3 s)")
     print(f"click-to-recolour, server side (real clicks, n={len(clicks)}): median "

@@ -8,12 +8,26 @@ import viser
 
 from annotator.app import AnnotatorApp
 from annotator.category_view import CategoryView, flag_inconsistent
-from annotator.grasps import GraspView, TransferView, friction_cones, posed_hand
+from annotator.grasps import (
+    NO_VALUE_COLOR,
+    GraspView,
+    TransferView,
+    friction_cones,
+    posed_hand,
+)
 from annotator.jobs_view import JobsView
 from annotator.plots import PlotsView, fig6, fig7
+from annotator.scene import value_colors
 from db import Store
 from planner import hand_mesh, hands
 from tests.annotator.fakes import FakeClient
+
+
+class _Label:
+    opened = None
+
+    def select_object(self, oid):
+        self.opened = oid
 
 
 @pytest.fixture
@@ -43,7 +57,13 @@ def test_category_view_colours_parts_alike_and_flags_a_swapped_label(env):
                            expected_version=seg.version)
     view.show()
     assert view.flagged == {(obj.name, "head"), (obj.name, "handle")}
+    assert "(?)" in view.table_md.content
     assert flag_inconsistent([]) == set()
+    # Clicking an instance opens it in the labelling view.
+    app.clients[client.client_id] = type("CV", (), {"views": {"Label": _Label()}})()
+    app.show_view = lambda cid, name: None
+    view.open_in_labelling(obj.id)
+    assert app.clients[client.client_id].views["Label"].opened == obj.id
 
 
 def test_grasp_view_draws_the_posed_hand_and_shows_numbers(env):
@@ -68,9 +88,18 @@ def test_grasp_view_draws_the_posed_hand_and_shows_numbers(env):
     view.contacts_cb.value = True
     view._draw_contacts()
     assert len(view.extra) == 2  # contact points and friction cones
+    view.color_dd.value = "T"  # only the grasps that became templates have a T
+    view.show()
+    with_t = [("T" in s.numbers) for s in view.shown]
+    assert 0 < sum(with_t) < len(with_t)
+    grey = [tuple(h.color) == NO_VALUE_COLOR for h in view.hand_handles]
+    assert grey == [not t for t in with_t]
     view.set_source("templates")
     assert [s.kind for s in view.shown] == ["template", "template"]
     assert view.shown[0].numbers["T"] == pytest.approx(0.9)
+    best, worst = value_colors(np.array([1.0, 0.0]), 0.0, 1.0)
+    assert tuple(view.hand_handles[0].color) == tuple(best)  # highest T: green
+    assert tuple(view.hand_handles[1].color) == tuple(worst)  # lowest T: red
 
 
 def test_friction_cone_apex_at_contact_opening_along_the_normal():
