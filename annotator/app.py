@@ -173,6 +173,12 @@ def start_annotator(store_path: str | Path, *, host: str = "127.0.0.1",
     store = Store(path)
     ensure_categories_keeping_tutor_parts(store)
     pipeline.ensure_hands(store)
+    import annotator.category_view  # noqa: F401  (import the views now, not on the first
+    import annotator.grasps  # noqa: F401          connect, which a tutor would wait for)
+    import annotator.jobs_view  # noqa: F401
+    import annotator.labelling  # noqa: F401
+    import annotator.plots  # noqa: F401
+
     server = viser.ViserServer(host=host, port=port, label="PartGrasp annotator", verbose=False)
     server.scene.set_up_direction("+z")
     # Plain lights, no HDRI environment map and no shadow maps: in software WebGL
