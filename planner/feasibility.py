@@ -433,6 +433,11 @@ def first_feasible(arm: ArmModel, T_robot_tcp: np.ndarray, approach_robot: np.nd
     nv = len(Rz)
     clear = arm.table_prefilter(poses.reshape(-1, 4, 4),
                                 np.repeat(approach_robot, nv, axis=0)).reshape(n, -1)
+    # a retreat is only for clearing the table: try the smallest one that does
+    nf = len(flips)
+    c3 = clear.reshape(n, len(retreats), nf)
+    first_clear = np.cumsum(c3, axis=1) == 1
+    clear = (c3 & first_clear).reshape(n, -1)
     out: list[Feasibility] = []
     budget = n * len(flips) if limit is None else int(limit)
     for i in range(n):

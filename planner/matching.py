@@ -5,18 +5,21 @@ Statistics are learned from the category's labelled training meshes
 frame-invariant features of its points in the canonical frame, normalised by
 the object's length ``L`` along its ``z`` axis,
 
-- ``t``: mean position along the axis, ``z / L``;
+- ``t``: middle of the part's extent along the axis, ``z / L``;
 - ``w``: width, the largest extent perpendicular to the axis, ``/ L``;
-- ``r``: radial offset of the centroid from the axis, ``/ L``;
-- ``c``: ``|cos|`` of the angle between the part's principal axis and ``z``;
+- ``r``: radial reach, how far the part extends from the axis, ``/ L``;
+- ``c``: ``|cos|`` of the angle between the part's principal axis and ``z``
+  (NaN, and left out, when the part is too squat to have one);
 
-plus the frequencies of the primitive types (:func:`planner.perception.fit_primitive`)
+(extents and reaches rather than means, so that the half of a part one camera
+sees gives about the same numbers as the whole surface), plus the frequencies
+of the primitive types (:func:`planner.perception.fit_primitive`)
 fitted to the part, the object's length, and which part fixes the canonical
 ``+x`` axis (the symmetry-breaking feature of :mod:`planner.categories`).
 
 :func:`match_parts` tries the axis hypotheses a tabletop object allows: lying
-(``z`` along its longest horizontal extent, either way) and standing (``z`` along
-the support normal). Under each it places the object's axis, computes every
+(``z`` along its longest horizontal extent, either way), standing (``z`` along
+the support normal) and upside down. Under each it places the object's axis, computes every
 segment's features and gives each segment the part under which they are most
 likely; the hypothesis whose segments and length are most likely wins. Each
 matched part's frame follows :func:`planner.grasp_planner.part_frame`: the
@@ -40,6 +43,9 @@ log = logging.getLogger(__name__)
 
 FEATURES = ("t", "w", "r", "c")
 """Segment features, in the order of :attr:`PartStats.mean`."""
+
+POSES = ("lying", "standing", "upside_down")
+"""How an object can rest on the table: the axis hypotheses of :func:`match_parts`."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,8 @@ class MatchingParams:
     """Slice length (metres) along a lying object's axis when placing the axis."""
     samples_per_part: int = 1500
     """Surface samples per training part."""
+    pose_smoothing: float = 0.05
+    """Smallest prior probability of a resting pose, so none is ruled out."""
 
 
 PARAMS = MatchingParams()
@@ -124,6 +132,10 @@ class CategoryStats:
     x_far_sign: float = 1.0
     """For ``"spread"``: +1 if ``x_part`` reaches farther from the axis towards ``+x``
     than towards ``-x`` on the training meshes (on average), -1 otherwise."""
+    pose_prior: dict[str, float] | None = None
+    """Prior probability of each of :data:`POSES`: objects whose training meshes
+    stand upright (:func:`stands_upright`) are expected standing, others lying;
+    None = uniform."""
 
     def part(self, name: str) -> PartStats:
         for p in self.parts:
@@ -136,6 +148,7 @@ class CategoryStats:
             "category": self.category, "length_mean": self.length_mean,
             "length_std": self.length_std, "x_rule": self.x_rule, "x_part": self.x_part,
             "n_objects": self.n_objects, "x_far_sign": self.x_far_sign,
+            "pose_prior": self.pose_prior,
             "parts": [{"part": p.part, "mean": p.mean.tolist(), "std": p.std.tolist(),
                        "kinds": dict(p.kinds), "on_axis": p.on_axis, "n": p.n}
                       for p in self.parts],
@@ -148,7 +161,7 @@ class CategoryStats:
                                 bool(p["on_axis"]), int(p["n"])) for p in d["parts"])
         return cls(d["category"], parts, float(d["length_mean"]), float(d["length_std"]),
                    d["x_rule"], d["x_part"], int(d["n_objects"]),
-                   float(d.get("x_far_sign", 1.0)))
+                   float(d.get("x_far_sign", 1.0)), d.get("pose_prior"))
 
 
 @dataclass(frozen=True)
@@ -176,7 +189,7 @@ class Match:
         T_robot_obj: (4, 4) estimated canonical object frame, robot frame.
         parts: part name -> :class:`MatchedPart`, for every part found.
         segment_part: (S,) part name of each perceived segment.
-        hypothesis: ``"lying"`` or ``"standing"``.
+        hypothesis: ``"lying"``, ``"standing"`` or ``"upside_down"``.
         length: estimated object length along ``z``, metres.
         score: mean per-point log-likelihood of the winning hypothesis.
     """
@@ -199,18 +212,19 @@ def features(local: np.ndarray, length: float) -> np.ndarray:
     z = local[:, 2]
     xy = local[:, :2]
     c = xy.mean(axis=0)
-    t = float(z.mean()) / length
-    r = float(np.linalg.norm(c)) / length
+    t = float(np.percentile(z, 5) + np.percentile(z, 95)) / 2 / length
+    r = float(np.percentile(np.linalg.norm(xy, axis=1), 95)) / length
     if len(local) >= 3:
         d = xy - c
         w_eig, w_vec = np.linalg.eigh(d.T @ d)
         proj = d @ w_vec[:, -1]
         w = float(np.percentile(proj, 98) - np.percentile(proj, 2)) / length
         q = local - local.mean(axis=0)
-        _, _, vt = np.linalg.svd(q, full_matrices=False)
-        cz = float(abs(vt[0, 2]))
+        _, sv, vt = np.linalg.svd(q, full_matrices=False)
+        # the direction of a squat segment is meaningless (and view dependent)
+        cz = float(abs(vt[0, 2])) if sv[0] > 1.5 * sv[1] else np.nan
     else:
-        w, cz = 0.0, 0.5
+        w, cz = 0.0, np.nan
     return np.array([t, w, r, cz])
 
 
@@ -252,6 +266,7 @@ def learn_statistics(category: str, objects: Iterable[tuple[np.ndarray, np.ndarr
     anis: dict[str, list[float]] = {p: [] for p in cat.part_names}
     origins: dict[str, list[float]] = {p: [] for p in cat.part_names}
     far: dict[str, list[float]] = {p: [] for p in cat.part_names}
+    upright: list[bool] = []
     lengths = []
     for vertices, faces, face_part, names in objects:
         v = np.asarray(vertices, dtype=np.float64)
@@ -260,6 +275,7 @@ def learn_statistics(category: str, objects: Iterable[tuple[np.ndarray, np.ndarr
         length = float(v[:, 2].max() - v[:, 2].min())
         z0 = float(v[:, 2].min())
         lengths.append(length)
+        upright.append(stands_upright(v, f))
         for k, name in enumerate(names):
             if name not in feats:
                 continue
@@ -287,9 +303,11 @@ def learn_statistics(category: str, objects: Iterable[tuple[np.ndarray, np.ndarr
         if not feats[name]:
             raise ValueError(f"no training mesh of {category!r} has part {name!r}")
         F = np.stack(feats[name])
+        mean = np.array([np.nanmean(c) if np.isfinite(c).any() else 0.5 for c in F.T])
+        std = np.array([np.nanstd(c) if np.isfinite(c).any() else 1.0 for c in F.T])
         counts = {k: (kinds[name].count(k) + 1) / (len(kinds[name]) + len(PRIMITIVE_KINDS))
                   for k in PRIMITIVE_KINDS}
-        parts.append(PartStats(name, F.mean(axis=0), F.std(axis=0), counts,
+        parts.append(PartStats(name, mean, std, counts,
                                bool(np.mean(origins[name]) < 0.05), len(F)))
     # +x: towards the part whose centroid sits off the axis along +x, else along the
     # widest perpendicular direction of the most anisotropic part, else free
@@ -302,8 +320,41 @@ def learn_statistics(category: str, objects: Iterable[tuple[np.ndarray, np.ndarr
         rule = "spread" if np.mean(anis[x_part]) > 2.0 else "free"
         x_part = x_part if rule == "spread" else None
     sign = 1.0 if rule != "spread" or np.mean(far[x_part]) >= 0 else -1.0
+    # objects that can stand are put down standing, the others lie on a side
+    f_up = float(np.mean(upright))
+    e = params.pose_smoothing
+    pose_prior = {"lying": e + (1 - 3 * e) * (1 - f_up), "standing": e + (1 - 3 * e) * f_up,
+                  "upside_down": e}
     return CategoryStats(category, tuple(parts), float(np.mean(lengths)), float(np.std(lengths)),
-                         rule, x_part, len(lengths), sign)
+                         rule, x_part, len(lengths), sign, pose_prior)
+
+
+def stands_upright(vertices: np.ndarray, faces: np.ndarray, *,
+                   min_tip_deg: float = 12.0) -> bool:
+    """Whether the object stands on its base (canonical ``z`` up) without tipping easily.
+
+    The base is the set of vertices within 1 mm of the lowest ``z``; the object
+    stands if the centre of mass projects inside the base's convex hull and
+    tilting it over the nearest hull edge takes more than ``min_tip_deg``.
+    A mug does (wide base, low centre), a hammer on its butt end does not.
+    """
+    import trimesh
+    from scipy.spatial import ConvexHull, QhullError
+
+    v = np.asarray(vertices, dtype=np.float64)
+    mesh = trimesh.Trimesh(v, faces, process=False)
+    com = np.asarray(mesh.center_mass if mesh.is_volume else v.mean(axis=0))
+    z0 = v[:, 2].min()
+    base = v[v[:, 2] < z0 + 1e-3, :2]
+    try:
+        hull = ConvexHull(base)
+    except (QhullError, ValueError):
+        return False
+    # signed distance of the COM projection inside each hull edge (equations: n.x + d <= 0)
+    inside = -(hull.equations[:, :2] @ com[:2] + hull.equations[:, 2])
+    margin = float(inside.min())
+    height = float(com[2] - z0)
+    return bool(margin > 0 and np.degrees(np.arctan2(margin, max(height, 1e-9))) > min_tip_deg)
 
 
 # -- hypotheses -----------------------------------------------------------------------------
@@ -364,8 +415,10 @@ def _hypotheses(points: np.ndarray, plane: Plane, params: MatchingParams) -> lis
     centre, _, _ = _trimmed_cylinder(points, up)
     height = plane.distance(points)
     base = centre - (centre @ up + plane.offset) * up  # axis point on the plane
-    R = _frame(up, h)
-    out.append(_Hypothesis("standing", R, base, float(np.percentile(height, 99.5))))
+    top = float(np.percentile(height, 99.5))
+    out.append(_Hypothesis("standing", _frame(up, h), base, top))
+    # upside down (a mug on its rim): the bottom is the top
+    out.append(_Hypothesis("upside_down", _frame(-up, h), base + top * up, top))
     return out
 
 
@@ -376,10 +429,12 @@ def _loglik(F: np.ndarray, kinds: Sequence[str], stats: CategoryStats,
     mean = np.stack([p.mean for p in stats.parts])
     std = np.maximum(np.stack([p.std for p in stats.parts]), floor)
     z = (F[:, None, :] - mean[None]) / std[None]
-    ll = -0.5 * (z ** 2).sum(axis=2) - np.log(std).sum(axis=1)[None]
+    known = np.isfinite(z)
+    z = np.where(known, z, 0.0)
+    ll = -0.5 * (z ** 2).sum(axis=2) - (known * np.log(std)[None]).sum(axis=2)
     kp = np.array([[p.kinds.get(k, 1e-3) for p in stats.parts] for k in kinds])
     ll = ll + params.kind_weight * np.log(kp)
-    return ll, np.sqrt((z ** 2).mean(axis=2))
+    return ll, np.sqrt((z ** 2).sum(axis=2) / np.maximum(known.sum(axis=2), 1))
 
 
 def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
@@ -391,9 +446,9 @@ def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
         obj: perceived object (robot frame) with its segments and primitives.
         plane: the support plane it stands on.
         stats: the category's statistics (:func:`learn_statistics`).
-        required: parts that must be found (default: all). A part that is not
-            required may be missing, e.g. a mug's handle hidden behind its body;
-            if it is the part that fixes ``+x``, ``x`` is then left free.
+        required: parts that must be found (default: every part centred on the
+            axis). Other parts may be missing, e.g. a mug's handle hidden behind
+            its body; if it is the part that fixes ``+x``, ``x`` is then left free.
 
     Returns:
         The best :class:`Match` (its ``parts`` hold the parts found).
@@ -408,7 +463,8 @@ def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
     n_seg = np.bincount(seg, minlength=S)
     kinds = [p.kind for p in obj.primitives]
     names = [p.part for p in stats.parts]
-    required = set(names if required is None else required)
+    required = set([p.part for p in stats.parts if p.on_axis] if required is None
+                   else required)
     len_std = max(stats.length_std, params.length_rel_std_floor * stats.length_mean)
     best = None
     problems = []
@@ -425,6 +481,8 @@ def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
         ll, zs = _loglik(F, kinds, stats, params)
         assign = np.argmax(ll, axis=1)
         score = float((n_seg * ll[np.arange(S), assign]).sum() / n_seg.sum()) - 0.5 * lz ** 2
+        if stats.pose_prior:
+            score += float(np.log(stats.pose_prior.get(hyp.name, 1.0 / len(POSES))))
         missing = []
         part_z = {}
         for k, name in enumerate(names):

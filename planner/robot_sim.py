@@ -1,7 +1,9 @@
 """A simulated robot at a table: depth camera, Panda arm, and a novel object to pick up.
 
 The paper's use case (section IV-B) in pybullet: a table, a novel object of a
-familiar category dropped on it in a stable pose with a random yaw, a depth
+familiar category put on it with a random yaw (standing if it can stand, see
+:func:`planner.matching.stands_upright`, else in one of its likelier stable
+poses), a depth
 camera giving a noisy partial point cloud, and the Panda arm of
 ``pybullet_data`` executing a chosen grasp: pre-grasp, approach, close, lift by
 15 cm. A trial succeeds when the object is still held 2 s after the lift.
@@ -27,6 +29,7 @@ import numpy as np
 
 from planner.feasibility import PANDA_HOME, PANDA_URDF, ArmModel, Feasibility
 from planner.geometry import matrix_from_pose, pose_from_matrix
+from planner.matching import stands_upright
 
 log = logging.getLogger(__name__)
 
@@ -242,11 +245,13 @@ class RobotScene:
         v = np.asarray(vertices, dtype=np.float64)
         f = np.asarray(faces, dtype=np.int64)
         mesh = trimesh.Trimesh(v, f, process=False)
-        poses, prob = mesh.compute_stable_poses(n_samples=1, threshold=0.02)
-        # the likelier resting poses only: a mug stands, a tool lies on a side
-        prob = np.where(prob >= 0.5 * prob.max(), prob, 0.0) if len(poses) else prob
-        k = int(rng.choice(len(poses), p=prob / prob.sum())) if len(poses) else -1
-        T_rest = poses[k] if k >= 0 else np.eye(4)
+        if stands_upright(v, f):  # put down as meant to stand: a mug on its base
+            T_rest = np.eye(4)
+        else:  # one of the likelier stable poses: a tool on a side
+            poses, prob = mesh.compute_stable_poses(n_samples=1, threshold=0.02)
+            prob = np.where(prob >= 0.5 * prob.max(), prob, 0.0) if len(poses) else prob
+            k = int(rng.choice(len(poses), p=prob / prob.sum())) if len(poses) else -1
+            T_rest = poses[k] if k >= 0 else np.eye(4)
         yaw = rng.uniform(-np.pi, np.pi)
         Rz = np.eye(4)
         Rz[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]

@@ -247,7 +247,7 @@ def transfer_from_cloud(store: Store, points: np.ndarray, normals: np.ndarray | 
     match, obj_index, errors = None, -1, []
     for i, obj in enumerate(scene.objects):
         try:
-            match = matching.match_parts(obj, scene.plane, stats, required=want or None)
+            match = matching.match_parts(obj, scene.plane, stats)
             obj_index = i
             break
         except matching.MatchError as exc:
@@ -257,6 +257,11 @@ def transfer_from_cloud(store: Store, points: np.ndarray, normals: np.ndarray | 
         return OnlineResult(**base, failure="matching", message="; ".join(errors[:2]),
                             scene=scene, seconds=sec)
     found = [p for p in want if p in match.parts]
+    if not found:
+        return OnlineResult(**base, failure="matching",
+                            message=f"none of the wanted parts {want} is visible (found "
+                                    f"{sorted(match.parts)})", scene=scene,
+                            object_index=obj_index, match=match, seconds=sec)
     rows = []
     for p in found:
         rows += store.query_templates(category=category, part=p, task=task, hand=hand_d.name,
