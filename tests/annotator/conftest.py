@@ -7,6 +7,8 @@ a few Panda grasps on its handle and two templates for the grasp view.
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -47,10 +49,18 @@ def build_store(path, *, label_first: int = 3, grasps: int = 3) -> Store:
     return store
 
 
+@pytest.fixture(scope="session")
+def _template_store(tmp_path_factory):
+    path = tmp_path_factory.mktemp("annotator-store") / "partgrasp.sqlite"
+    build_store(path).close()  # closing checkpoints the WAL into the one file
+    return path
+
+
 @pytest.fixture
-def store_path(tmp_path):
+def store_path(_template_store, tmp_path):
+    """A fresh copy of the small store for each test (built once per session)."""
     path = tmp_path / "partgrasp.sqlite"
-    build_store(path).close()
+    shutil.copyfile(_template_store, path)
     return path
 
 
