@@ -128,30 +128,6 @@ class AnnotatorHandle:
         self.app.store.close()
 
 
-def ensure_categories_keeping_tutor_parts(store) -> None:
-    """Store the built-in categories, keeping part names tutors added to a vocabulary.
-
-    ``Store.ensure_categories`` replaces a vocabulary by the given one; with
-    the built-in registry alone, names added in the UI would vanish at the
-    next start and the parts labelled with them could no longer be saved.
-    """
-    from dataclasses import replace
-
-    from db import NotFound
-    from planner import categories
-
-    merged = []
-    for cat in categories.CATEGORIES.values():
-        try:
-            stored = store.get_category(cat.name)
-        except NotFound:
-            merged.append(cat)
-            continue
-        extra = tuple(p for p in stored.parts if p.name not in cat.part_names)
-        merged.append(replace(cat, parts=cat.parts + extra))
-    store.ensure_categories(merged)
-
-
 def start_annotator(store_path: str | Path, *, host: str = "127.0.0.1",
                     port: int = 8080) -> AnnotatorHandle:
     """Start the annotator UI on ``host:port`` over the store file ``store_path``.
@@ -171,7 +147,7 @@ def start_annotator(store_path: str | Path, *, host: str = "127.0.0.1",
 
         path = path / DB_FILENAME
     store = Store(path)
-    ensure_categories_keeping_tutor_parts(store)
+    pipeline.ensure_categories(store)
     pipeline.ensure_hands(store)
     import annotator.category_view  # noqa: F401  (import the views now, not on the first
     import annotator.grasps  # noqa: F401          connect, which a tutor would wait for)

@@ -35,8 +35,24 @@ validation errors of the core and the store.
 
 
 def ensure_categories(store: Store) -> None:
-    """Make sure the built-in categories and their vocabularies are stored."""
-    store.ensure_categories(categories.CATEGORIES.values())
+    """Store the built-in categories, keeping part names tutors added to a vocabulary.
+
+    ``Store.ensure_categories`` replaces a vocabulary by the one given; with
+    the built-in registry alone, names added in the UI would vanish at the
+    next start and the parts labelled with them could no longer be saved.
+    """
+    from dataclasses import replace
+
+    merged = []
+    for cat in categories.CATEGORIES.values():
+        try:
+            stored = store.get_category(cat.name)
+        except NotFound:
+            merged.append(cat)
+            continue
+        extra = tuple(p for p in stored.parts if p.name not in cat.part_names)
+        merged.append(replace(cat, parts=cat.parts + extra))
+    store.ensure_categories(merged)
 
 
 def store_generated(store: Store, objects: Iterable) -> tuple[int, int]:

@@ -270,3 +270,18 @@ def test_plan_refuses_unknown_part_and_hand(capsys, home, labelled_hammer):
     code, _, err = run(capsys, "plan", "--object", str(labelled_hammer), "--part", "handle",
                        "--hand", "claw9000", "--grasps", "1")
     assert code == 2 and "claw9000" in err
+
+
+def test_ensure_categories_keeps_part_names_tutors_added(tmp_path):
+    from dataclasses import replace
+
+    from planner import categories
+    from planner.categories import PartSpec
+    from server import pipeline
+
+    with Store(tmp_path / "s.sqlite") as store:
+        pipeline.ensure_categories(store)
+        mug = categories.get("mug")
+        store.ensure_categories([replace(mug, parts=mug.parts + (PartSpec("lid", "none"),))])
+        pipeline.ensure_categories(store)  # e.g. the next start, or the next import
+        assert store.get_category("mug").part_names == ("body", "handle", "lid")
