@@ -51,6 +51,9 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     ap.add_argument("--report", default=None)
     ap.add_argument("--home", default=None, help="store folder (default: a temporary one)")
+    ap.add_argument("--weights", default=None, metavar="W0,W1,W2",
+                    help="store these transferability weights first (default: fit them on "
+                         "the evaluation's pool)")
     args = ap.parse_args()
 
     counts = dict(PAPER_COUNTS)
@@ -64,6 +67,10 @@ def main() -> None:
     with open_store(home) as store:
         pipeline.store_generated(store, objs)
         pipeline.ensure_hands(store)
+        if args.weights:
+            w = [float(x) for x in args.weights.split(",")]
+            store.set_weights(w, fit_quality=0.0, n_samples=0,
+                              data={"from": "bench/evaluate.py --weights"})
     t_gen = time.perf_counter() - t0
     print(f"data set: {len(objs)} objects {counts} (resolution {args.resolution}) "
           f"generated and stored in {t_gen:.1f} s; store {home}")
