@@ -574,6 +574,14 @@ def alpha_expansion(
         return np.zeros(f, dtype=np.int64)
     top = max(float(unary.max()), float(edge_weights.max()) if len(edge_weights) else 0.0)
     scale = tol.gco_max_term / max(top, 1e-300)
+    # gco starts every site at label 0 and sets others one call per site: make
+    # the most frequent initial label gco's label 0 (labels are permuted back)
+    init0 = np.asarray(init_labels, dtype=np.int64)
+    order = np.argsort(-np.bincount(init0, minlength=k), kind="stable")
+    rank = np.empty(k, dtype=np.int64)
+    rank[order] = np.arange(k)
+    init = rank[init0]
+    unary = unary[:, order]
     # gco reads the raw buffer row by row: the arrays must be C-contiguous
     u = np.ascontiguousarray(np.rint(unary * scale), dtype=np.intc)
     w = np.ascontiguousarray(np.rint(np.asarray(edge_weights) * scale), dtype=np.intc)
@@ -584,14 +592,13 @@ def alpha_expansion(
         if len(edges):
             gc.set_all_neighbors(edges[:, 0].astype(np.intc), edges[:, 1].astype(np.intc), w)
         gc.set_smooth_cost((1 - np.eye(k)).astype(np.intc))
-        init = np.asarray(init_labels, dtype=np.int64)
         for i in np.flatnonzero(init != 0):  # gco starts every site at label 0
             gc.init_label_at_site(int(i), int(init[i]))
         gc.expansion(-1)
         labels = np.asarray(gc.get_labels(), dtype=np.int64)
     finally:
         gc.destroy_graph()
-    return labels
+    return order[labels]
 
 
 def connected_segments(
@@ -711,6 +718,17 @@ def segment_mesh(
       Per input face. Raises ``ValueError`` for empty or malformed arrays and
       when no ray hits the inside of the surface anywhere.
     """
+    from threadpoolctl import threadpool_limits
+
+    # The BLAS calls here are on short vectors: OpenBLAS's worker threads only
+    # cost time, and on a busy machine their spinning made the CG diffusion and
+    # the mixture 10-20x slower. Ray casting keeps its own two threads.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _segment_mesh(vertices, faces, params)
+
+
+def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
+    """:func:`segment_mesh` without the thread limit."""
     t_start = time.perf_counter()
     times: dict[str, float] = {}
     v_in, f_in = sdf_mod.check_mesh(vertices, faces)
