@@ -123,3 +123,20 @@ def test_unsegmented_and_missing_objects_404_and_delete(api):
     assert api.delete(f"/api/v1/objects/{oid}", "admin").status_code == 204
     assert api.get(f"/api/v1/objects/{oid}").status_code == 404
     assert api.store.counts()["meshes"] == 0
+
+
+def test_face_limit_applies(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.auth import HEADER, create_key
+    from tests.server.apiutil import make_settings
+
+    app = create_app(make_settings(tmp_path, max_faces=10))
+    with TestClient(app) as client:
+        store = app.state.store()
+        _, key = create_key(store, "tutor")
+        r = client.post("/api/v1/objects", headers={HEADER: key},
+                        files={"file": ("box.ply", box_ply())}, data={"category": "mug"})
+        assert r.status_code == 422 and "12 faces" in r.json()["detail"], r.text
+        assert store.counts()["objects"] == 0
