@@ -26,6 +26,8 @@ MAX_PRIMITIVE_SIZE_M = 3.0
 """Largest primitive extent accepted, metres (the importer's largest object)."""
 MAX_PAGE = 500
 """Largest page of a paginated list."""
+MAX_SIMULATED = 50
+"""Most grasps a transfer request may have closed in simulation."""
 _AXES_TOL = GeometryTolerances(rigid_atol=1e-3)
 """Primitive axes come from a fit or are typed by people: orthonormal to 1e-3, not 1e-6."""
 
@@ -494,12 +496,33 @@ class TransferRequest(_Model):
     parts: list[Name] | None = Field(default=None, max_length=16,
                                      description="only these parts (default: all allowed)")
     max_grasps: int = Field(default=10, ge=1, le=200)
+    simulate: bool = Field(
+        default=False,
+        description="mesh or primitives: close the hand on the perceived geometry in "
+                    "simulation, giving the joints after closing, collision and force closure "
+                    f"(at most {MAX_SIMULATED} grasps)")
+
+    @model_validator(mode="after")
+    def _simulated_count(self) -> TransferRequest:
+        if self.simulate and self.max_grasps > MAX_SIMULATED:
+            raise ValueError(f"simulate closes the hand per grasp: max_grasps must be <= "
+                             f"{MAX_SIMULATED} with it")
+        return self
 
     @model_validator(mode="after")
     def _pose_given(self) -> TransferRequest:
         if self.pose is None and not isinstance(self.object, CloudObject):
             raise ValueError("pose is required for a mesh or primitives object")
         return self
+
+
+class SimulatedGrasp(BaseModel):
+    """The grasp executed on the perceived geometry: open hand placed, fingers closed."""
+
+    collision: bool
+    fingers_in_contact: int
+    force_closure: bool
+    epsilon: float
 
 
 class TransferGrasp(BaseModel):
@@ -512,7 +535,8 @@ class TransferGrasp(BaseModel):
     pose: Pose
     joints: list[float]
     joint_names: list[str]
-    joints_source: Literal["template_grasp", "preshape"]
+    joints_source: Literal["template_grasp", "preshape", "simulated"]
+    simulated: SimulatedGrasp | None = None
     feasible: bool | None = Field(default=None, description="cloud: the arm reaches it "
                                   "without collision (None: not checked)")
     reason: str | None = Field(default=None, description="cloud: why it is not feasible")

@@ -7,7 +7,11 @@ template of that part gives the TCP pose
 
     ``T_robot_tcp = T_robot_object @ T_object_part @ T_part_tcp``.
 
-Grasps of all parts are ranked by the templates' transferability T.
+Grasps of all parts are ranked by the templates' transferability T. With
+``simulate`` the open hand is placed at each pose on the perceived geometry
+(the mesh, or the primitives as meshes) and closed in pybullet
+(:func:`planner.grasp_planner.execute_grasp_at`): the answer then carries the
+joints after closing and whether the grasp collides or holds in force closure.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from server.api.models import (
     MeshFormat,
     MeshObject,
     PrimitivesObject,
+    SimulatedGrasp,
     TransferGrasp,
     TransferPart,
     TransferRequest,
@@ -100,6 +105,46 @@ def primitive_part_frames(obj: PrimitivesObject, category, wanted: list[str]):
     return out
 
 
+def primitives_mesh(obj: PrimitivesObject) -> tuple[np.ndarray, np.ndarray]:
+    """One triangle mesh of all fitted primitives, object frame (for simulation).
+
+    Returns ``(vertices (V, 3) float64 metres, faces (F, 3) int64)``.
+    """
+    import trimesh
+
+    meshes = []
+    for prim in obj.parts:
+        a = np.stack([ax.array() for ax in prim.axes])  # rows: the primitive's axes
+        size = np.asarray(prim.size, dtype=np.float64)
+        T = np.eye(4)
+        T[:3, 3] = prim.centre.array()
+        if prim.type == "box":
+            T[:3, :3] = a.T
+            m = trimesh.creation.box(extents=size)
+        elif prim.type == "cylinder":  # trimesh's cylinder runs along its z: map it to axes[0]
+            T[:3, :3] = np.stack([a[1], a[2], a[0]], axis=1)
+            m = trimesh.creation.cylinder(radius=size[1] / 2, height=size[0], sections=32)
+        else:
+            m = trimesh.creation.icosphere(subdivisions=2, radius=size[0] / 2)
+        m.apply_transform(T)
+        meshes.append(m)
+    merged = trimesh.util.concatenate(meshes)
+    return np.asarray(merged.vertices, dtype=np.float64), np.asarray(merged.faces, dtype=np.int64)
+
+
+def simulate_grasps(vertices: np.ndarray, faces: np.ndarray, hand,
+                    T_object_tcp: np.ndarray) -> list:
+    """Close ``hand`` at each of (N, 4, 4) TCP poses on one object; the ``GraspOutcome`` s."""
+    from planner.grasp_planner import execute_grasp_at
+    from planner.sim import GraspSim
+
+    sim = GraspSim(vertices, faces, hand)
+    try:
+        return [execute_grasp_at(sim, hand, T) for T in T_object_tcp]
+    finally:
+        sim.close()
+
+
 def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None = None,
                  ) -> TransferResponse:
     """Answer a transfer request; ``mesh_bytes`` overrides a mesh object's base64 data."""
@@ -134,9 +179,11 @@ def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None
                                        limits=limits, name="object")
         frames = mesh_part_frames(mesh.vertices, mesh.faces, cat.name, wanted) if wanted else {}
         source = "segmentation"
+        geometry = (mesh.vertices, mesh.faces)
     else:
         frames = primitive_part_frames(req.object, cat, wanted)
         source = "primitive"
+        geometry = None
 
     per_part = [
         store.query_templates(category=cat.name, part=part, task=req.task, hand=hand.name,
@@ -149,18 +196,33 @@ def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None
     if rows:
         T_object_part = np.stack([frames[r.part_name][0] for r in rows])
         T_part_tcp = np.stack([r.T_part_tcp for r in rows])
-        T_robot_tcp = T_robot_object @ T_object_part @ T_part_tcp  # (N, 4, 4)
+        T_object_tcp = T_object_part @ T_part_tcp  # (N, 4, 4)
+        T_robot_tcp = T_robot_object @ T_object_tcp
         joint_names = list(hand.joint_names)
         joints_of: dict[int, np.ndarray | None] = {}
         poses = poses_out(T_robot_tcp)
-        for rank, (r, pose) in enumerate(zip(rows, poses, strict=True), start=1):
+        outcomes: list = [None] * len(rows)
+        if req.simulate:
+            if geometry is None:
+                geometry = primitives_mesh(req.object)
+            outcomes = simulate_grasps(*geometry, hand, T_object_tcp)
+        for rank, (r, pose, out) in enumerate(zip(rows, poses, outcomes, strict=True), start=1):
             q = _source_joints(store, r.source_grasp_id, joints_of, len(joint_names))
+            if out is not None:
+                joints, joints_source = out.joints, "simulated"
+            elif q is not None:
+                joints, joints_source = q, "template_grasp"
+            else:
+                joints, joints_source = hand.preshape, "preshape"
             grasps.append(TransferGrasp(
                 rank=rank, template_id=r.id, part=r.part_name,
                 transferability=float(r.transferability), pose=pose,
-                joints=(q if q is not None else hand.preshape).tolist(),
-                joint_names=joint_names,
-                joints_source="template_grasp" if q is not None else "preshape",
+                joints=np.asarray(joints, dtype=np.float64).tolist(), joint_names=joint_names,
+                joints_source=joints_source,
+                simulated=None if out is None else SimulatedGrasp(
+                    collision=bool(out.collision), fingers_in_contact=int(out.fingers),
+                    force_closure=bool(out.quality.force_closure),
+                    epsilon=float(out.quality.epsilon)),
             ))
     parts = [TransferPart(part=p, source=source, pose=pose_out(T_robot_object @ T), n_faces=n)
              for p, (T, n) in frames.items()]

@@ -205,3 +205,27 @@ def _ply(obj) -> bytes:
     from planner.mesh_io import mesh_to_ply_bytes
 
     return mesh_to_ply_bytes(obj.vertices, obj.faces)
+
+
+def test_simulate_closes_the_hand_on_the_primitives(api):
+    """Panda fingers close along the TCP's y: on a 3 cm box each stops at 1.5 cm."""
+    ids = api.store.add_templates([template_row("hammer", "head", 0.9),
+                                   template_row("hammer", "handle", 0.5)])
+    obj = {"kind": "primitives", "parts": [
+        {"part": "head", "type": "box", "centre": {"x": 0.03, "y": 0.0, "z": 0.3},
+         "size": [0.02, 0.03, 0.02]},
+        {"part": "handle", "type": "cylinder", "centre": {"x": 0.0, "y": 0.0, "z": 0.05},
+         "axes": [{"x": 0, "y": 0, "z": 1}, {"x": 1, "y": 0, "z": 0}, {"x": 0, "y": 1, "z": 0}],
+         "size": [0.08, 0.03, 0.03]}]}
+    r = api.post("/api/v1/transfer", json=_request(object=obj, simulate=True))
+    assert r.status_code == 200, r.text
+    head, handle = r.json()["grasps"]
+    assert (head["template_id"], handle["template_id"]) == tuple(ids)
+    assert head["joints_source"] == "simulated"
+    np.testing.assert_allclose(head["joints"], [0.015, 0.015], atol=5e-4)
+    assert head["simulated"]["force_closure"] and not head["simulated"]["collision"]
+    assert head["simulated"]["fingers_in_contact"] == 2
+    # the TCP at the handle's centre puts the hand inside the cylinder
+    assert handle["simulated"]["collision"] and handle["joints"] == [0.04, 0.04]
+    r = api.post("/api/v1/transfer", json=_request(object=obj, simulate=True, max_grasps=51))
+    assert r.status_code == 422 and "max_grasps must be <= 50" in r.text
