@@ -487,9 +487,15 @@ def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
         part_z = {}
         for k, name in enumerate(names):
             mine = np.flatnonzero(assign == k)
-            z_best = float(zs[mine, k].min()) if len(mine) else np.inf
-            if n_seg[mine].sum() >= params.min_part_points and z_best <= params.max_part_z:
-                part_z[name] = z_best
+            # the part as a whole (the union of its segments: one view often breaks a
+            # part into several convex patches) must look like the part
+            z_part = np.inf
+            if n_seg[mine].sum() >= params.min_part_points:
+                Fu = features(local[np.isin(seg, mine)], L)[None]
+                _, zu = _loglik(Fu, [kinds[int(mine[np.argmax(n_seg[mine])])]], stats, params)
+                z_part = float(min(zu[0, k], zs[mine, k].min()))
+            if z_part <= params.max_part_z:
+                part_z[name] = z_part
             elif name in required:
                 missing.append(name)
             else:
@@ -497,7 +503,9 @@ def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
         if missing:
             problems.append(f"{hyp.name}: no segment looks like the {', '.join(missing)}")
             continue
-        bad = float(n_seg[zs[np.arange(S), assign] > params.max_part_z].sum() / n_seg.sum())
+        # points that look like no part at all, whichever part they were given
+        lost = zs.min(axis=1) > params.max_part_z + 1.0
+        bad = float(n_seg[lost].sum() / n_seg.sum())
         if bad > params.max_unexplained:
             problems.append(f"{hyp.name}: {100 * bad:.0f}% of the points look like no part "
                             f"of a {stats.category}")
