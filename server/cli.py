@@ -358,6 +358,8 @@ def cmd_demo_robot(args: argparse.Namespace) -> int:
         import viser
 
         viewer = viser.ViserServer(port=args.gui_port)
+        viewer.initial_camera.position = (1.0, 0.45, 0.45)  # behind the depth camera
+        viewer.initial_camera.look_at = (0.55, 0.0, 0.03)  # the table's object region
         print(f"trials are shown at http://localhost:{viewer.get_port()}")
     results = []
     with _open_store(args) as store:
