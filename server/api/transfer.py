@@ -24,6 +24,7 @@ import numpy as np
 from fastapi import APIRouter, File, Form, Response, UploadFile
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
 
 from db import NotFound
 from server.api.deps import (
@@ -315,12 +316,16 @@ def _source_joints(store, grasp_id: int | None, cache: dict, n_joints: int) -> n
 
 
 @router.post("", response_model=TransferResponse, responses=_RESPONSES)
-def transfer(req: TransferRequest, store: StoreDep, settings: SettingsDep,
-             _: Robot) -> Response:
+async def transfer(req: TransferRequest, store: StoreDep, settings: SettingsDep,
+                   _: Robot) -> Response:
     """Ranked grasps (T descending) for a perceived object given as a mesh or primitives."""
+    if isinstance(req.object, PrimitivesObject) and not req.simulate:
+        # a few small matrix products and indexed queries: cheaper inline than a thread hop
+        result = run_transfer(store, settings, req)
+    else:  # segmentation, perception or simulation take seconds: keep the event loop free
+        result = await run_in_threadpool(run_transfer, store, settings, req)
     # serialised here: FastAPI would validate the model it was just built from once more
-    return Response(run_transfer(store, settings, req).model_dump_json(),
-                    media_type="application/json")
+    return Response(result.model_dump_json(), media_type="application/json")
 
 
 @router.post("/upload", response_model=TransferResponse, responses=_RESPONSES)
