@@ -1,23 +1,45 @@
 """Collision queries between one hand and one static object, in a pybullet DIRECT client.
 
-:class:`GraspSim` owns its physics client. The object is a static concave
-triangle mesh (``GEOM_FORCE_CONCAVE_TRIMESH``) at the identity: the
-simulation's world frame *is* the object frame, so every pose and point
-returned here is in the object frame. The hand is its URDF on a fixed base.
+:class:`GraspSim` owns its physics client. The simulation's world frame *is* the
+object frame, so every pose and point returned here is in the object frame. The
+hand is its URDF on a fixed base.
 
-pybullet's concave meshes are hollow surfaces: a hand link wholly inside the
-object touches no triangle and reports no closest point. :meth:`GraspSim.inside`
-(ray parity on the object mesh, through trimesh/embree) covers that case; the
-planner calls it on the start pose and on the result, and in between only moves
-by conservative advancement from a collision-free pose, which cannot cross the
-surface.
+**Object shape.** By default the object is a compound of small convex pieces,
+one per *surface patch* (:func:`convex_patches`): the faces are split until each
+patch is locally convex (no patch vertex more than ``TOL.patch_concavity`` above
+any patch face's plane) and has at most ``TOL.patch_vertices`` vertices. Every
+patch lies inside its own hull, so the hulls cover the true surface: a hand link
+that overlaps the surface overlaps a hull (penetration is never missed), and a
+hull distance is a lower bound of the true surface distance, which is what
+conservative advancement needs. Seen from outside, a convex patch *is* its hull's
+outer boundary, so the bound is exact there; only where a patch is concave by up
+to ``patch_concavity`` can a finger stop that much early. One query then returns
+one pair per nearby piece instead of one per triangle: ~100x fewer pairs and
+GJK calls on a 10k-face part. ``object_shape="trimesh"`` loads the exact
+concave triangle mesh instead (pybullet ``GEOM_FORCE_CONCAVE_TRIMESH``): slow,
+kept as the reference.
 
-Contacts are found with rays rather than pybullet's per-triangle closest
-points, so that a pad resting on one large triangle still gives a patch of
-points: every hand link carries surface samples with outward normals (in its
-URDF link frame); a sample whose ray along its normal meets the object's
-outside within a small window becomes a contact, with the outward normal of
-the object face it hit.
+**Units.** pybullet runs in centimetres (``TOL.world_scale`` units per metre):
+Bullet's GJK takes support points closer than ``sqrt(1e-4) = 0.01`` units as
+equal (``VORONOI_DEFAULT_EQUAL_VERTEX_THRESHOLD``) and stops early, which at
+metre scale made distances to small hulls up to 0.35 mm too large (measured on
+random 2 cm caps; 0.11 mm on the Barrett palm at 10 units per metre); at 100
+units per metre the error is below 0.02 mm. Everything crossing this class's
+interface is in metres.
+
+Both object shapes are hollow as seen by pybullet (patch hulls are thin
+shells): a hand link wholly inside the object may report no closest point.
+:meth:`GraspSim.inside` (ray parity on the true mesh, through trimesh/embree)
+covers that case; the planner calls it on the start pose and on the result,
+and in between only moves by conservative advancement from a collision-free
+pose, which cannot cross the surface.
+
+Contacts are found with rays on the true mesh rather than from pybullet's
+closest points, so that a pad resting on one large triangle still gives a
+patch of points: every hand link carries surface samples with outward normals
+(in its URDF link frame); a sample whose ray along its normal meets the
+object's outside within a small window becomes a contact, with the outward
+normal of the object face it hit.
 
 This is the only module that talks to pybullet for collision; quaternions are
 converted here (pybullet order x, y, z, w) and nowhere else in the planner.
@@ -25,8 +47,11 @@ converted here (pybullet order x, y, z, w) and nowhere else in the planner.
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -51,10 +76,19 @@ class SimTolerances:
     ray_back: float = 0.002
     """Contact rays start this far behind the link surface (catches slight overlap)."""
     urdf_mesh_margin: float = 0.001
-    """Collision margin pybullet's URDF loader gives convex mesh links (its
-    ``gUrdfDefaultCollisionMargin``). The link's shape sits in a compound shape, so
-    ``changeDynamics(collisionMargin=0)`` does not reach it; the distances of such
-    links are corrected by this amount instead (measured: 1.0 mm)."""
+    """Collision margin, in pybullet units, that pybullet's URDF loader gives convex
+    mesh links (its ``gUrdfDefaultCollisionMargin``). The link's shape sits in a
+    compound shape, so ``changeDynamics(collisionMargin=0)`` does not reach it; the
+    distances of such links are corrected by this amount instead (measured: 0.001
+    units, i.e. 0.01 mm at ``world_scale`` 100)."""
+    world_scale: float = 100.0
+    """pybullet length units per metre (see the module docstring: Bullet's GJK is
+    only accurate for features larger than about 0.01 units)."""
+    patch_vertices: int = 48
+    """Most vertices of one convex object piece (GJK cost grows with it)."""
+    patch_concavity: float = 2e-4
+    """Metres a patch vertex may lie above the plane of another face of its patch:
+    how far inside a concave region a finger may stop early."""
 
 
 TOL = SimTolerances()
@@ -109,8 +143,11 @@ class ClosestPoints:
         return len(self.link)
 
 
-def _shape_mesh(shape, T_link_shape: np.ndarray) -> trimesh.Trimesh:
-    """Collision geometry of one pybullet shape as a trimesh in the URDF link frame."""
+def _shape_mesh(shape, T_link_shape: np.ndarray, scale: float = 1.0) -> trimesh.Trimesh:
+    """Collision geometry of one pybullet shape as a trimesh in the URDF link frame.
+
+    ``shape`` is a ``getCollisionShapeData`` row (dimensions in pybullet units),
+    ``T_link_shape`` its pose in metres, ``scale`` metres per pybullet unit."""
     import pybullet as pb
     import trimesh
 
@@ -129,8 +166,83 @@ def _shape_mesh(shape, T_link_shape: np.ndarray) -> trimesh.Trimesh:
         m.apply_scale(np.asarray(dims, dtype=np.float64))
     else:
         raise ValueError(f"unsupported collision geometry type {geom}")
+    m.apply_scale(scale)
     m.apply_transform(T_link_shape)
     return m
+
+
+def convex_patches(vertices: np.ndarray, faces: np.ndarray, *,
+                   max_vertices: int = TOL.patch_vertices,
+                   concavity: float = TOL.patch_concavity) -> list[np.ndarray]:
+    """Split a triangle mesh into compact, locally convex surface patches.
+
+    Faces are split recursively at the median of their centroids along the
+    longest extent until a patch has at most ``max_vertices`` vertices and none
+    of them lies more than ``concavity`` above the plane of any face of the
+    patch (a convex patch is the outer boundary of its own hull). Single faces
+    are always accepted. Deterministic.
+
+    Args:
+        vertices: (V, 3) float, metres.
+        faces: (F, 3) int, outward winding.
+        max_vertices: vertex cap per patch.
+        concavity: metres, allowed local concavity.
+
+    Returns:
+        One (k_i,) int64 array of face indices per patch; together they
+        partition ``range(F)``.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    tri = v[f]
+    centre = tri.mean(axis=1)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
+    offset = np.einsum("ij,ij->i", normal, tri[:, 0])
+    out: list[np.ndarray] = []
+    stack = [np.arange(len(f))]
+    while stack:
+        idx = stack.pop()
+        if len(idx) == 1:
+            out.append(idx)
+            continue
+        if len(idx) <= 2 * max_vertices:  # a patch of V vertices has about 2V faces
+            vi = np.unique(f[idx])
+            if len(vi) <= max_vertices and (v[vi] @ normal[idx].T - offset[idx]).max() <= concavity:
+                out.append(idx)
+                continue
+        c = centre[idx]
+        key = c[:, int(np.argmax(c.max(axis=0) - c.min(axis=0)))]
+        order = np.argsort(key, kind="stable")
+        half = len(idx) // 2
+        stack += [idx[order[half:]], idx[order[:half]]]
+    out.reverse()
+    return out
+
+
+def _write_patches_obj(path: Path, vertices: np.ndarray, faces: np.ndarray,
+                       patches: list[np.ndarray], scale: float) -> None:
+    """Write the patches as one Wavefront object each (pybullet loads every object
+    of a file as one convex hull of a compound), vertices scaled by ``scale``."""
+    chunks, offset = [], 1
+    for k, idx in enumerate(patches):
+        vi, inv = np.unique(faces[idx], return_inverse=True)
+        chunks.append(f"o p{k}\n")
+        chunks += [f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in (vertices[vi] * scale).tolist()]
+        chunks += [f"f {a} {b} {c}\n" for a, b, c in (inv.reshape(-1, 3) + offset).tolist()]
+        offset += len(vi)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("".join(chunks))
+    tmp.replace(path)  # atomic: concurrent simulations may share the cache
+
+
+def mesh_key(vertices: np.ndarray, faces: np.ndarray) -> str:
+    """Content hash of a mesh and of the patch settings (the cache file name)."""
+    h = hashlib.sha1()
+    h.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
+    h.update(repr((TOL.world_scale, TOL.patch_vertices, TOL.patch_concavity)).encode())
+    return h.hexdigest()
 
 
 class GraspSim:
@@ -140,10 +252,17 @@ class GraspSim:
         vertices: (V, 3) float, object vertices, metres, object frame.
         faces: (F, 3) int, triangles with outward (counter-clockwise) winding.
         hand: the hand to load.
+        object_shape: ``"patches"`` (default: compound of convex surface
+            patches, see the module docstring) or ``"trimesh"`` (exact concave
+            triangle mesh, slow; the reference).
+        cache_dir: folder for the patch decomposition, one file per mesh content
+            hash (:func:`mesh_key`), reused by later simulations of the same mesh;
+            None decomposes into a temporary folder.
 
     Attributes:
         hand: the :class:`HandDescriptor`.
         mesh: the object as a ``trimesh.Trimesh`` (rays and inside tests).
+        pieces: number of convex pieces of the object shape (1 for ``"trimesh"``).
         queries: number of closest-point queries issued so far.
         rays: number of contact rays cast so far.
         link_names: name of each hand link by pybullet index + 1 (base first).
@@ -151,12 +270,16 @@ class GraspSim:
     Use as a context manager or call :meth:`close`.
     """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, hand: HandDescriptor) -> None:
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, hand: HandDescriptor, *,
+                 object_shape: str = "patches", cache_dir: str | Path | None = None) -> None:
         import pybullet as pb
         import trimesh
 
+        if object_shape not in ("patches", "trimesh"):
+            raise ValueError(f"object_shape must be 'patches' or 'trimesh', not {object_shape!r}")
         self._pb = pb
         self.hand = hand
+        self._scale = S = float(TOL.world_scale)
         v = np.ascontiguousarray(vertices, dtype=np.float64)
         f = np.ascontiguousarray(faces, dtype=np.int64)
         self.mesh = trimesh.Trimesh(v, f, process=False)
@@ -164,16 +287,25 @@ class GraspSim:
         self.rays = 0
         self._cid = pb.connect(pb.DIRECT)
         try:
-            col = pb.createCollisionShape(
-                pb.GEOM_MESH, vertices=v.tolist(), indices=f.ravel().tolist(),
-                flags=pb.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=self._cid)
-            self.object_id = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col,
-                                                physicsClientId=self._cid)
+            # Mesh files are read once and never again: no cache (it would grow per sim).
+            pb.setPhysicsEngineParameter(enableFileCaching=0, physicsClientId=self._cid)
+            tmp = None if cache_dir is not None or object_shape == "trimesh" else \
+                tempfile.TemporaryDirectory(prefix="partgrasp-sim-")
+            try:
+                col = self._object_shape(v, f, object_shape,
+                                         cache_dir if tmp is None else tmp.name)
+                self.object_id = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col,
+                                                    physicsClientId=self._cid)
+            finally:
+                if tmp is not None:  # the file is read by now (the visual converter too)
+                    tmp.cleanup()
+            self.pieces = len(pb.getCollisionShapeData(self.object_id, -1,
+                                                       physicsClientId=self._cid))
             self.hand_id = pb.loadURDF(
-                str(hand.urdf), useFixedBase=True,
+                str(hand.urdf), useFixedBase=True, globalScaling=S,
                 flags=pb.URDF_USE_IMPLICIT_CYLINDER, physicsClientId=self._cid)
             # Exact distances: by default pybullet pads shapes with collision margins
-            # (1 mm each measured here), which would stop fingers short. This reaches
+            # (1 unit each measured here), which would stop fingers short. This reaches
             # the object; URDF mesh links are corrected in closest().
             for link in range(-1, pb.getNumJoints(self.hand_id, physicsClientId=self._cid)):
                 pb.changeDynamics(self.hand_id, link, collisionMargin=0.0,
@@ -188,8 +320,30 @@ class GraspSim:
         self.set_hand(np.eye(4), hand.preshape)
 
     # -- setup -----------------------------------------------------------------
+    def _object_shape(self, v: np.ndarray, f: np.ndarray, kind: str,
+                      cache_dir: str | Path | None) -> int:
+        """pybullet collision shape id of the object (scaled to pybullet units)."""
+        pb, cid, S = self._pb, self._cid, self._scale
+        if kind == "trimesh":
+            return pb.createCollisionShape(
+                pb.GEOM_MESH, vertices=(v * S).tolist(), indices=f.ravel().tolist(),
+                flags=pb.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=cid)
+        folder = Path(cache_dir)
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"patches-{mesh_key(v, f)}.obj"
+        if not path.exists():
+            patches = convex_patches(v, f)
+            _write_patches_obj(path, v, f, patches, S)
+            log.debug("object decomposed into %d convex patches (%s)", len(patches), path)
+        return pb.createCollisionShape(pb.GEOM_MESH, fileName=str(path), physicsClientId=cid)
+
+    def _pose_from_pb(self, position, quaternion_xyzw) -> np.ndarray:
+        """pybullet pose in pybullet units -> (4, 4) pose in metres."""
+        return pose_from_pb(np.asarray(position, dtype=np.float64) / self._scale,
+                            quaternion_xyzw)
+
     def _index_hand(self) -> None:
-        pb, cid, hid = self._pb, self._cid, self.hand_id
+        pb, cid, hid, S = self._pb, self._cid, self.hand_id, self._scale
         n = pb.getNumJoints(hid, physicsClientId=cid)
         infos = [pb.getJointInfo(hid, i, physicsClientId=cid) for i in range(n)]
         base = pb.getBodyInfo(hid, physicsClientId=cid)[0].decode()
@@ -201,12 +355,15 @@ class GraspSim:
             self._pb_joints = [joint_index[name] for name in self.hand.joint_names]
         except KeyError as err:
             raise ValueError(f"pybullet did not load joint {err} of {self.hand.urdf}") from None
+        # Prismatic joint values are lengths: pybullet units.
+        self._joint_scale = np.array(
+            [S if infos[j][2] == pb.JOINT_PRISMATIC else 1.0 for j in self._pb_joints])
 
         # Per link: T_link_com (pybullet reports shapes relative to the inertial frame).
         self._T_link_com = []
         for link in range(-1, n):
             dyn = pb.getDynamicsInfo(hid, link, physicsClientId=cid)
-            self._T_link_com.append(pose_from_pb(dyn[3], dyn[4]))
+            self._T_link_com.append(self._pose_from_pb(dyn[3], dyn[4]))
         self._T_base_com = self._T_link_com[0]
 
         # Contact samples and geometry vertices per link, in the URDF link frame.
@@ -217,9 +374,12 @@ class GraspSim:
         for link in range(-1, n):
             shapes = pb.getCollisionShapeData(hid, link, physicsClientId=cid)
             if shapes and all(s[2] == pb.GEOM_MESH for s in shapes):
-                self._margin[link + 1] = TOL.urdf_mesh_margin
-            meshes = [_shape_mesh(s, self._T_link_com[link + 1] @ pose_from_pb(s[5], s[6]))
-                      for s in shapes]
+                self._margin[link + 1] = TOL.urdf_mesh_margin / S
+            meshes = []
+            for s in shapes:
+                m = _shape_mesh(s, self._T_link_com[link + 1] @ self._pose_from_pb(s[5], s[6]),
+                                1.0 / S)
+                meshes.append(m)
             if not meshes:
                 self._samples.append((np.zeros((0, 3)), np.zeros((0, 3))))
                 self._vertices.append(np.zeros((0, 3)))
@@ -285,10 +445,11 @@ class GraspSim:
             self._T_obj_tcp = np.array(T_obj_tcp, dtype=np.float64)
             T_obj_base = self._T_obj_tcp @ invert(self.hand.T_hand_tcp)
             pos, quat = pose_to_pb(T_obj_base @ self._T_base_com)
-            pb.resetBasePositionAndOrientation(self.hand_id, pos, quat, physicsClientId=cid)
+            pb.resetBasePositionAndOrientation(self.hand_id, [c * self._scale for c in pos],
+                                               quat, physicsClientId=cid)
         if q is not None:
             self._q = self.hand.apply_mimic(q)
-            for j, value in zip(self._pb_joints, self._q, strict=True):
+            for j, value in zip(self._pb_joints, self._q * self._joint_scale, strict=True):
                 pb.resetJointState(self.hand_id, j, float(value), physicsClientId=cid)
 
     @property
@@ -310,7 +471,7 @@ class GraspSim:
         for i, st in enumerate(pb.getLinkStates(self.hand_id, list(range(n)),
                                                 computeForwardKinematics=True,
                                                 physicsClientId=cid)):
-            out[i + 1] = pose_from_pb(st[4], st[5])
+            out[i + 1] = self._pose_from_pb(st[4], st[5])
         return out
 
     def link_vertices(self, links: list[int] | None = None) -> list[np.ndarray]:
@@ -389,11 +550,13 @@ class GraspSim:
         """All hand-link / object point pairs closer than ``distance`` metres.
 
         One pybullet ``getClosestPoints`` query (counted in :attr:`queries`).
-        A concave object reports one pair per nearby triangle. Distances of
-        URDF mesh links are corrected for pybullet's margin (``TOL.urdf_mesh_margin``).
+        The object reports one pair per nearby convex piece (per nearby triangle
+        for ``object_shape="trimesh"``). Distances of URDF mesh links are
+        corrected for pybullet's margin (``TOL.urdf_mesh_margin``).
         """
         self.queries += 1
-        res = self._pb.getClosestPoints(self.hand_id, self.object_id, float(distance),
+        S = self._scale
+        res = self._pb.getClosestPoints(self.hand_id, self.object_id, float(distance) * S,
                                         physicsClientId=self._cid)
         if not res:
             z = np.zeros((0, 3))
@@ -402,17 +565,22 @@ class GraspSim:
         # 7 contactNormalOnB (B -> A), 8 contactDistance.
         link = np.fromiter((r[3] for r in res), dtype=np.int64, count=len(res))
         margin = self._margin[link + 1]
-        dist = np.fromiter((r[8] for r in res), dtype=np.float64, count=len(res)) + margin
-        normal = np.array([r[7] for r in res], dtype=np.float64)
+        dist = np.fromiter((r[8] for r in res), dtype=np.float64, count=len(res)) / S + margin
         keep = dist < distance
+        if not keep.any():
+            z = np.zeros((0, 3))
+            return ClosestPoints(np.zeros(0, dtype=np.int64), np.zeros(0), z, z, z)
+        res = [r for r, k in zip(res, keep, strict=True) if k]
+        normal = np.array([r[7] for r in res], dtype=np.float64)
+        margin = margin[keep]
         return ClosestPoints(
             link=link[keep],
             distance=dist[keep],
             # pybullet's point on A lies on the padded surface; move it back by the margin.
-            point_hand=(np.array([r[5] for r in res], dtype=np.float64)
-                        - margin[:, None] * normal)[keep],
-            point_object=np.array([r[6] for r in res], dtype=np.float64)[keep],
-            normal=normal[keep],
+            point_hand=np.array([r[5] for r in res], dtype=np.float64) / S
+            - margin[:, None] * normal,
+            point_object=np.array([r[6] for r in res], dtype=np.float64) / S,
+            normal=normal,
         )
 
     def link_clearance(self, distance: float) -> np.ndarray:

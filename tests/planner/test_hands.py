@@ -153,10 +153,13 @@ def test_barrett_closing_respects_coupling(slab):
 def test_finger_wholly_inside_counts_as_collision():
     hand = get_hand("panda")
     big = trimesh.creation.box((0.3, 0.3, 0.3))
-    with GraspSim(big.vertices, big.faces, hand) as sim:
-        T = _side_pose(hand)  # TCP at the box centre: fingers 0.15 m deep inside
+    T = _side_pose(hand)  # TCP at the box centre: fingers 0.15 m deep inside
+    with GraspSim(big.vertices, big.faces, hand, object_shape="trimesh") as sim:
         sim.set_hand(T, hand.preshape)
         assert sim.closest(0.005).link.size == 0  # the hollow mesh alone does not see it
         assert sim.links_inside()[1:].all()
+        out = execute_grasp_at(sim, hand, T)
+        assert out.collision and not out.success
+    with GraspSim(big.vertices, big.faces, hand) as sim:  # convex patches
         out = execute_grasp_at(sim, hand, T)
         assert out.collision and not out.success
