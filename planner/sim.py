@@ -84,7 +84,7 @@ class SimTolerances:
     world_scale: float = 100.0
     """pybullet length units per metre (see the module docstring: Bullet's GJK is
     only accurate for features larger than about 0.01 units)."""
-    patch_vertices: int = 48
+    patch_vertices: int = 128
     """Most vertices of one convex object piece (GJK cost grows with it)."""
     patch_concavity: float = 2e-4
     """Metres a patch vertex may lie above the plane of another face of its patch:
@@ -586,11 +586,20 @@ class GraspSim:
     def link_clearance(self, distance: float) -> np.ndarray:
         """(L,) float64 smallest distance of each hand link to the object, base first.
 
-        Links farther than ``distance`` get ``+inf``. One query.
+        Links farther than ``distance`` get ``+inf``. One query (only the link
+        index and distance of each pair are read: a query near a fine mesh
+        returns hundreds of pairs).
         """
-        cp = self.closest(distance)
+        self.queries += 1
+        S = self._scale
+        res = self._pb.getClosestPoints(self.hand_id, self.object_id, float(distance) * S,
+                                        physicsClientId=self._cid)
         out = np.full(len(self.link_names), np.inf)
-        np.minimum.at(out, cp.link + 1, cp.distance)
+        if res:
+            pairs = np.array([(r[3], r[8]) for r in res], dtype=np.float64)
+            link = pairs[:, 0].astype(np.int64)
+            np.minimum.at(out, link + 1, pairs[:, 1] / S + self._margin[link + 1])
+            out[out >= distance] = np.inf
         return out
 
     def inside(self, points: np.ndarray) -> np.ndarray:

@@ -16,7 +16,8 @@ from planner.hands import (
     get_hand,
     load_hand,
 )
-from planner.sim import GraspSim
+from planner.sim import TOL as SIM_TOL
+from planner.sim import GraspSim, convex_patches
 
 
 def test_builtin_registry_lists_both_hands():
@@ -163,3 +164,85 @@ def test_finger_wholly_inside_counts_as_collision():
     with GraspSim(big.vertices, big.faces, hand) as sim:  # convex patches
         out = execute_grasp_at(sim, hand, T)
         assert out.collision and not out.success
+
+
+@pytest.fixture(scope="module")
+def mug():
+    """A generated mug: concave (cup, handle, rim), ~9k faces."""
+    from planner.dataset import generate_dataset
+
+    o = generate_dataset({"mug": 1}, seed=0)[0]
+    return trimesh.Trimesh(o.vertices, o.faces, process=False)
+
+
+def test_convex_patches_partition_the_faces_into_locally_convex_pieces(mug):
+    patches = convex_patches(mug.vertices, mug.faces)
+    idx = np.sort(np.concatenate(patches))
+    np.testing.assert_array_equal(idx, np.arange(len(mug.faces)))
+    normals, faces, v = mug.face_normals, mug.faces, mug.vertices
+    for p in patches:
+        vi = np.unique(faces[p])
+        assert len(p) == 1 or len(vi) <= SIM_TOL.patch_vertices
+        # No patch vertex above any patch face's plane by more than the tolerance.
+        above = v[vi] @ normals[p].T - np.einsum("ij,ij->i", normals[p], v[faces[p, 0]])
+        assert above.max() <= SIM_TOL.patch_concavity + 1e-12
+    # A convex box is one piece; the concave mug needs many.
+    box = trimesh.creation.box((0.1, 0.2, 0.3))
+    assert len(convex_patches(box.vertices, box.faces)) == 1
+    assert len(patches) > 50
+
+
+def _random_near_poses(hand, mesh, n, seed):
+    """Hand poses with the GCP a few mm off random surface points (some overlapping)."""
+    from scipy.spatial.transform import Rotation
+
+    pts, fi = mesh.sample(n, return_index=True, seed=seed)
+    rng = np.random.default_rng(seed)
+    out = []
+    for p, f, k in zip(pts, fi, range(n), strict=True):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.random(random_state=seed * 1000 + k).as_matrix()
+        T[:3, 3] = p - T[:3, :3] @ hand.gcp_tcp + mesh.face_normals[f] * rng.uniform(0.0, 0.01)
+        q = hand.lower + rng.uniform(0.0, 1.0, len(hand.joints)) * (hand.upper - hand.lower)
+        out.append((T, q))
+    return out
+
+
+@pytest.mark.parametrize("hand_name", ["panda", "barrett_bh8"])
+def test_patch_clearance_is_a_tight_lower_bound_of_the_exact_mesh(mug, hand_name):
+    """Convex patches vs the exact concave triangle mesh, link by link: never farther
+    (conservative advancement stays safe, no overlap is missed), and within the
+    concavity tolerance (fingers stop at most that much early)."""
+    hand = get_hand(hand_name)
+    poses = _random_near_poses(hand, mug, 20, seed=5)
+    with GraspSim(mug.vertices, mug.faces, hand) as fast, \
+            GraspSim(mug.vertices, mug.faces, hand, object_shape="trimesh") as exact:
+        assert fast.pieces > 50 and exact.pieces == 1
+        near = 0
+        for T, q in poses:
+            fast.set_hand(T, q)
+            exact.set_hand(T, q)
+            a, b = fast.link_clearance(0.01), exact.link_clearance(0.01)
+            seen = np.isfinite(b) & (b > 0)  # outside, within range of the exact mesh
+            assert np.isfinite(a[seen]).all()
+            assert np.all(a[seen] <= b[seen] + 2e-5)
+            assert np.all(a[seen] >= b[seen] - SIM_TOL.patch_concavity - 2e-5)
+            assert np.all(a[np.isfinite(b) & (b < 0)] < 0)  # overlaps are seen by both
+            near += int(seen.sum())
+        assert near >= 10
+
+
+def test_patch_decomposition_is_cached_by_mesh_content(tmp_path, mug):
+    hand = get_hand("panda")
+    with GraspSim(mug.vertices, mug.faces, hand, cache_dir=tmp_path) as sim:
+        pieces = sim.pieces
+    files = list(tmp_path.glob("patches-*.obj"))
+    assert len(files) == 1
+    stamp = files[0].stat().st_mtime_ns
+    with GraspSim(mug.vertices, mug.faces, hand, cache_dir=tmp_path) as sim:
+        assert sim.pieces == pieces  # loaded, not rewritten
+    assert files[0].stat().st_mtime_ns == stamp
+    moved = mug.vertices + [0.001, 0.0, 0.0]
+    with GraspSim(moved, mug.faces, hand, cache_dir=tmp_path):
+        pass
+    assert len(list(tmp_path.glob("patches-*.obj"))) == 2
