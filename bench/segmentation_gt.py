@@ -1,7 +1,7 @@
 """SDF segmentation and part mapping against the generated data set's ground-truth parts.
 
     python bench/segmentation_gt.py [--seed 0] [--count N] [--cgal-compatible]
-                                    [--clusters K] [--smoothing L] [--markdown]
+                                    [--clusters K] [--smoothing L] [--reference-faces N]
 
 For every object of the default data set (``planner.dataset``, 68 objects;
 ``--count`` objects per category instead) it segments the mesh, maps the
@@ -81,13 +81,17 @@ def main() -> None:
     ap.add_argument("--cgal-compatible", action="store_true")
     ap.add_argument("--clusters", type=int, default=5)
     ap.add_argument("--smoothing", type=float, default=0.26)
-    ap.add_argument("--markdown", action="store_true", help="print a README-ready table")
+    ap.add_argument(
+        "--reference-faces", type=int, default=seg.SegmentationParams().reference_faces,
+        help="default mode: face count of the reference mesh its weights are relative to",
+    )
     ap.add_argument("--verbose", action="store_true", help="one line per object")
     a = ap.parse_args()
     counts = None if a.count is None else {c: a.count for c in categories.CATEGORIES}
     objs = dataset.generate_dataset(counts, seed=a.seed)
     params = seg.SegmentationParams(
-        clusters=a.clusters, smoothing=a.smoothing, cgal_compatible=a.cgal_compatible
+        clusters=a.clusters, smoothing=a.smoothing, cgal_compatible=a.cgal_compatible,
+        reference_faces=a.reference_faces,
     )
     rows: dict[str, list[dict]] = {}
     for o in objs:
@@ -110,7 +114,8 @@ def main() -> None:
         "| spanning segments / object | mapping accuracy (area) | objects mapped >= 90% "
         "| s / object |"
     )
-    print(f"\nseed {a.seed}, {mode} mode, k={a.clusters}, lambda={a.smoothing}\n")
+    ref = "" if a.cgal_compatible else f", reference_faces={a.reference_faces}"
+    print(f"\nseed {a.seed}, {mode} mode, k={a.clusters}, lambda={a.smoothing}{ref}\n")
     print(head)
     print("|" + "---|" * 9)
     every = [r for rs in rows.values() for r in rs]

@@ -32,7 +32,7 @@ Two modes (:class:`SegmentationParams`):
   mixture is fitted to an area-proportional sample of faces, a face's data
   term is multiplied by its area and an edge's smoothness term by its length,
   both relative to a reference mesh of ``reference_faces`` equal triangles of
-  the same surface area (where CGAL's ``lambda`` was tuned).
+  the same surface area (600 by default, tuned on the generated data set).
 
 Face ``i`` is row ``i`` of the input ``faces`` in every output array.
 """
@@ -93,8 +93,11 @@ class SegmentationParams:
     ``min_faces``: in the default mode, meshes with fewer faces are subdivided
     (each triangle into 4, repeatedly) before the SDF; ``reference_faces``:
     face count of the reference triangulation the default mode's weights are
-    relative to; ``smoothing_scale``: the default mode's SDF smoothing scale as
-    a fraction of ``sqrt(surface area)``; ``workers``: ray-casting threads.
+    relative to (the smoothing's strength relative to the data term scales as
+    ``lambda / sqrt(reference_faces)``; 600 was chosen on the generated data
+    set, seed 0, with ``bench/segmentation_gt.py``); ``smoothing_scale``: the
+    default mode's SDF smoothing scale as a fraction of ``sqrt(surface area)``;
+    ``workers``: ray-casting threads.
     """
 
     clusters: int = 5
@@ -104,7 +107,7 @@ class SegmentationParams:
     cgal_compatible: bool = False
     seed: int = 0
     min_faces: int = 6000
-    reference_faces: int = 5000
+    reference_faces: int = 600
     smoothing_scale: float = 0.01
     workers: int | None = None
 
