@@ -416,11 +416,12 @@ def run_trial(store: Store, category: str, index: int, *, dataset_seed: int,
     from planner import feasibility
     from planner.dataset import generate_object
     from planner.robot_sim import PARAMS, RobotScene
+    from server import pipeline
 
     t0 = time.perf_counter()
     obj = generate_object(category, index, dataset_seed)
     rng = np.random.default_rng([dataset_seed, index, 7])
-    hand_d = pipeline_hand(store, hand)
+    hand_d = pipeline.load_hand(store, hand)
     with RobotScene(params=sim_params or PARAMS) as scene, \
             feasibility.ArmModel(T_hand_tcp=hand_d.T_hand_tcp) as arm:
         T_world_obj = scene.add_object(obj.vertices, obj.faces, rng=rng)
@@ -438,10 +439,8 @@ def run_trial(store: Store, category: str, index: int, *, dataset_seed: int,
         g = res.grasp
         err = _frame_error(obj, T_world_obj, res.match.parts[g.part].T_robot_part, g.part)
         t2 = time.perf_counter()
-        from planner.feasibility import Feasibility
-
-        out = scene.execute(Feasibility(True, "", g.q_grasp, g.q_pregrasp, g.T_robot_tcp, 0.0),
-                            arm)
+        plan = feasibility.Feasibility(True, "", g.q_grasp, g.q_pregrasp, g.T_robot_tcp, 0.0)
+        out = scene.execute(plan, arm)
         sec["execute"] = time.perf_counter() - t2
     outcome = "success" if out.held else "slipped"
     msg = (f"held {100 * out.lift:.1f} cm up" if out.held else
@@ -449,12 +448,6 @@ def run_trial(store: Store, category: str, index: int, *, dataset_seed: int,
     return TrialResult(**base, outcome=outcome, message=msg, part=g.part,
                        template_id=g.template_id, rank=g.rank, lift=out.lift, frame_error=err,
                        seconds=sec)
-
-
-def pipeline_hand(store: Store, name: str):
-    from server import pipeline
-
-    return pipeline.load_hand(store, name)
 
 
 def _frame_error(obj, T_world_obj: np.ndarray, T_robot_part: np.ndarray, part: str) -> float:
