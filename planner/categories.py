@@ -63,7 +63,7 @@ CATEGORIES: dict[str, Category] = {
         Category(
             "hammer",
             (
-                PartSpec("head", "action", tasks=("use",)),
+                PartSpec("head", "action", tasks=("use", "handover")),
                 PartSpec("handle", "handle", tasks=("use", "handover")),
             ),
             default_count=20,

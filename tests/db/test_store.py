@@ -306,7 +306,7 @@ def test_segmentation_and_parts_round_trip(store, rng):
     assert [(p.name, p.segment_ids, p.functional_label, p.grasp_prohibited, p.tasks)
             for p in parts] == [
         ("handle", (0,), "handle", False, ("handover",)),
-        ("head", (1,), "attention", True, ("use",)),  # tasks default from the vocabulary
+        ("head", (1,), "attention", True, ("use", "handover")),  # tasks from the vocabulary
     ]
     assert all(p.object_id == oid and p.segmentation_id == sid for p in parts)
     obj = store.get_object(oid)
@@ -399,7 +399,7 @@ def test_templates_round_trip_and_query_order(store, rng):
     assert q(category="hammer") == [0.9, 0.7, 0.6, 0.3]
     assert q(category="hammer", part="handle") == [0.9, 0.6, 0.3]
     assert q(category="hammer", hand="parallel") == [0.9, 0.7, 0.3]
-    assert q(category="hammer", task="handover") == [0.9, 0.6, 0.3]
+    assert q(category="hammer", task="handover") == [0.9, 0.7, 0.6, 0.3]
     assert q(category="hammer", task="use") == [0.7, 0.6, 0.3]
     assert q(category="hammer", functional_label="action") == [0.7]
     assert q(category="hammer", limit=2, offset=1) == [0.7, 0.6]
