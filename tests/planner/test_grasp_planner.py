@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
 
 from planner.grasp_planner import (
     GraspProhibitedError,
@@ -94,6 +95,39 @@ def test_returned_grasps_never_penetrate(handle, hand):
             assert depth.max() < 2e-5
             # ... and the fingers do touch: some finger point within 1.5 mm.
             assert depth.max() > -0.0015
+
+
+@pytest.fixture(scope="module")
+def mug():
+    """A generated mug (concave cup, rim and handle) with its ground-truth parts."""
+    from planner.dataset import generate_dataset
+
+    o = generate_dataset({"mug": 1}, seed=0)[0]
+    return trimesh.Trimesh(o.vertices, o.faces, process=False), o.face_part, o.part_names
+
+
+@pytest.mark.parametrize(("hand", "part"), [("panda", "handle"), ("barrett_bh8", "body")])
+def test_grasps_on_a_concave_mug_never_penetrate_the_true_mesh(mug, hand, part):
+    """The planner collides against convex patches; the check here is the true mesh."""
+    m, face_part, names = mug
+    res = plan_grasps(m.vertices, m.faces, face_part == names.index(part),
+                      np.full(len(m.faces), 0.01), hand, n_grasps=2, seed=1, max_candidates=40)
+    assert len(res.grasps) == 2
+    with GraspSim(m.vertices, m.faces, get_hand(hand)) as sim:
+        for g in res.grasps:
+            sim.set_hand(g.T_obj_tcp, g.joints)
+            pts = _hand_surface_points(sim)
+            # Every point inside the true mesh (ray parity) must be within 20 um of
+            # its surface; points near the mesh's vertices show the fingers touch.
+            near = cKDTree(m.vertices).query(pts, distance_upper_bound=0.01)[0] < 0.01
+            check = m.contains(pts) | near
+            depth = trimesh.proximity.signed_distance(m, pts[check])  # > 0 inside
+            assert depth.max() < 2e-5
+            assert depth.max() > -0.0015
+            # Contacts lie on the true surface, normals outward.
+            closest, dist, tri = trimesh.proximity.closest_point(m, g.contacts.points)
+            assert dist.max() < 1e-9
+            assert np.all(np.einsum("ij,ij->i", g.contacts.normals, m.face_normals[tri]) > 0.99)
 
 
 def test_barrett_wraps_three_fingers_around_the_handle(handle):
