@@ -5,8 +5,8 @@
 Builds cgal-ref with the shared build.sh, makes each hammer with the shared
 make_hammer.py, runs cgal_sdf_seg and both modes of ``segment_mesh`` on the
 same file and prints per-mesh times (best of ``--repeat``), the CGAL / project
-time ratio, the per-face Pearson r of the raw SDF and the Rand index of the
-segmentations.
+time ratio (wall clock, and CPU time of all threads), the per-face Pearson r
+of the raw SDF and the Rand index of the segmentations.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -53,27 +54,31 @@ def main() -> None:
             m = trimesh.load(off, process=False)
             v, f = np.asarray(m.vertices), np.asarray(m.faces)
             out = Path(td) / "cgal.json"
-            t_cgal = []
+            t_cgal, cpu_cgal = [], []
             for _ in range(a.repeat):
+                r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 t = time.perf_counter()
                 subprocess.run([exe, str(off), str(out)], check=True, capture_output=True)
                 t_cgal.append(time.perf_counter() - t)
+                r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu_cgal.append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
             r = json.loads(out.read_text())
             cgal_in = min(t_cgal)  # wall time, as for ours
             raw_ref = np.array([np.nan if x is None or x < 0 else x for x in r["sdf_raw"]])
             print(
                 f"mesh {n} target faces: {len(f)} faces; cgal-ref wall {min(t_cgal):.3f} s "
-                f"(internal {cgal_in:.3f} s, sdf {r['meta']['time_s']['sdf']:.3f} s), "
+                f"(cpu {min(cpu_cgal):.3f} s, sdf {r['meta']['time_s']['sdf']:.3f} s), "
                 f"{r['n_segments']} segments"
             )
             for cgal in (True, False):
                 p = seg.SegmentationParams(cgal_compatible=cgal)
-                best, s = None, None
+                best, best_cpu, s = None, None, None
                 for _ in range(a.repeat):
-                    t = time.perf_counter()
+                    t, c = time.perf_counter(), time.process_time()
                     s = seg.segment_mesh(v, f, p)
-                    dt = time.perf_counter() - t
+                    dt, dc = time.perf_counter() - t, time.process_time() - c
                     best = dt if best is None else min(best, dt)
+                    best_cpu = dc if best_cpu is None else min(best_cpu, dc)
                 ok = np.isfinite(raw_ref) & np.isfinite(s.sdf_raw)
                 pr = np.corrcoef(raw_ref[ok], s.sdf_raw[ok])[0, 1]
                 ri = rand_score(np.asarray(r["segment"]), s.segment)
@@ -81,6 +86,7 @@ def main() -> None:
                 print(
                     f"  {'cgal-compatible' if cgal else 'default (weighted)':18s} "
                     f"{best:.3f} s  ratio cgal/ours {cgal_in / best:5.1f}x  "
+                    f"(cpu {best_cpu:.3f} s, ratio {min(cpu_cgal) / best_cpu:4.1f}x)  "
                     f"raw-SDF r {pr:.4f}  Rand vs CGAL {ri:.3f}  segments {s.n_segments}  "
                     f"[{stages}]"
                 )
