@@ -33,7 +33,7 @@ def plot_fig6(summary: dict, path: Path) -> Path:
             ("success_top5", "5 % best by T", "#dd8452"),
             ("success_top5_optimised", "5 % best, optimised", "#c44e52"))
     x = np.arange(len(parts))
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(parts) + 2), 4.0), dpi=110)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(parts) + 2), 4.4), dpi=110)
     for i, (k, name, colour) in enumerate(keys):
         vals = [100.0 * (p.get(k) or 0.0) for p in parts]
         ax.bar(x + (i - 1) * 0.27, vals, 0.27, label=name, color=colour)
@@ -41,7 +41,7 @@ def plot_fig6(summary: dict, path: Path) -> Path:
     ax.set_ylabel("transfer success rate [%]")
     ax.set_ylim(0, 105)
     ax.set_title("Grasp transfer success per category part (leave-one-out)")
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
