@@ -98,6 +98,8 @@ class PartStats:
     kinds: dict[str, float]
     on_axis: bool
     n: int
+    span: np.ndarray | None = None
+    """(2,) mean normalised extent ``(z_lo, z_hi) / L`` of the part along the axis."""
 
     @property
     def round(self) -> bool:
@@ -150,7 +152,8 @@ class CategoryStats:
             "n_objects": self.n_objects, "x_far_sign": self.x_far_sign,
             "pose_prior": self.pose_prior,
             "parts": [{"part": p.part, "mean": p.mean.tolist(), "std": p.std.tolist(),
-                       "kinds": dict(p.kinds), "on_axis": p.on_axis, "n": p.n}
+                       "kinds": dict(p.kinds), "on_axis": p.on_axis, "n": p.n,
+                       "span": None if p.span is None else p.span.tolist()}
                       for p in self.parts],
         }
 
@@ -158,7 +161,9 @@ class CategoryStats:
     def from_json_dict(cls, d: dict) -> CategoryStats:
         parts = tuple(PartStats(p["part"], np.asarray(p["mean"], float),
                                 np.asarray(p["std"], float), dict(p["kinds"]),
-                                bool(p["on_axis"]), int(p["n"])) for p in d["parts"])
+                                bool(p["on_axis"]), int(p["n"]),
+                                None if p.get("span") is None else np.asarray(p["span"], float))
+                      for p in d["parts"])
         return cls(d["category"], parts, float(d["length_mean"]), float(d["length_std"]),
                    d["x_rule"], d["x_part"], int(d["n_objects"]),
                    float(d.get("x_far_sign", 1.0)), d.get("pose_prior"))
@@ -188,10 +193,12 @@ class Match:
         category: the category matched against.
         T_robot_obj: (4, 4) estimated canonical object frame, robot frame.
         parts: part name -> :class:`MatchedPart`, for every part found.
-        segment_part: (S,) part name of each perceived segment.
+        segment_part: (S,) part name of each segment of ``segment``.
         hypothesis: ``"lying"``, ``"standing"`` or ``"upside_down"``.
         length: estimated object length along ``z``, metres.
         score: mean per-point log-likelihood of the winning hypothesis.
+        segment: (N,) int64 segment of each perceived point as matched: the
+            perceived segments, or those cut where the category's parts meet.
     """
 
     category: str
@@ -201,6 +208,7 @@ class Match:
     hypothesis: str
     length: float
     score: float
+    segment: np.ndarray | None = None
 
 
 # -- features -----------------------------------------------------------------------------
@@ -266,6 +274,7 @@ def learn_statistics(category: str, objects: Iterable[tuple[np.ndarray, np.ndarr
     anis: dict[str, list[float]] = {p: [] for p in cat.part_names}
     origins: dict[str, list[float]] = {p: [] for p in cat.part_names}
     far: dict[str, list[float]] = {p: [] for p in cat.part_names}
+    spans: dict[str, list[np.ndarray]] = {p: [] for p in cat.part_names}
     upright: list[bool] = []
     lengths = []
     for vertices, faces, face_part, names in objects:
@@ -285,6 +294,7 @@ def learn_statistics(category: str, objects: Iterable[tuple[np.ndarray, np.ndarr
             pts = _sample_surface(v, f[idx], params.samples_per_part, rng)
             local = pts - [0.0, 0.0, z0]
             feats[name].append(features(local, length))
+            spans[name].append(np.percentile(local[:, 2], [2, 98]) / length)
             kinds[name].append(fit_primitive(pts).kind)
             tri = v[f[idx]]
             area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
@@ -308,7 +318,8 @@ def learn_statistics(category: str, objects: Iterable[tuple[np.ndarray, np.ndarr
         counts = {k: (kinds[name].count(k) + 1) / (len(kinds[name]) + len(PRIMITIVE_KINDS))
                   for k in PRIMITIVE_KINDS}
         parts.append(PartStats(name, mean, std, counts,
-                               bool(np.mean(origins[name]) < 0.05), len(F)))
+                               bool(np.mean(origins[name]) < 0.05), len(F),
+                               np.mean(spans[name], axis=0)))
     # +x: towards the part whose centroid sits off the axis along +x, else along the
     # widest perpendicular direction of the most anisotropic part, else free
     mean_off = {p: np.mean(offsets[p], axis=0) for p in cat.part_names}
@@ -458,14 +469,11 @@ def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
             implausible for the category.
     """
     pts = obj.points
-    seg = obj.segment
-    S = obj.n_segments
-    n_seg = np.bincount(seg, minlength=S)
-    kinds = [p.kind for p in obj.primitives]
     names = [p.part for p in stats.parts]
     required = set([p.part for p in stats.parts if p.on_axis] if required is None
                    else required)
     len_std = max(stats.length_std, params.length_rel_std_floor * stats.length_mean)
+    bounds = _part_bounds(stats)
     best = None
     problems = []
     for hyp in _hypotheses(pts, plane, params):
@@ -477,45 +485,24 @@ def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
                             f"{100 * len_std:.0f} cm)")
             continue
         local = (pts - hyp.origin) @ hyp.R
-        F = np.stack([features(local[seg == s], L) for s in range(S)])
-        ll, zs = _loglik(F, kinds, stats, params)
-        assign = np.argmax(ll, axis=1)
-        score = float((n_seg * ll[np.arange(S), assign]).sum() / n_seg.sum()) - 0.5 * lz ** 2
-        if stats.pose_prior:
-            score += float(np.log(stats.pose_prior.get(hyp.name, 1.0 / len(POSES))))
-        missing = []
-        part_z = {}
-        for k, name in enumerate(names):
-            mine = np.flatnonzero(assign == k)
-            # the part as a whole (the union of its segments: one view often breaks a
-            # part into several convex patches) must look like the part
-            z_part = np.inf
-            if n_seg[mine].sum() >= params.min_part_points:
-                Fu = features(local[np.isin(seg, mine)], L)[None]
-                _, zu = _loglik(Fu, [kinds[int(mine[np.argmax(n_seg[mine])])]], stats, params)
-                z_part = float(min(zu[0, k], zs[mine, k].min()))
-            if z_part <= params.max_part_z:
-                part_z[name] = z_part
-            elif name in required:
-                missing.append(name)
-            else:
-                score -= 1.0  # an optional part that is not seen costs a little
-        if missing:
-            problems.append(f"{hyp.name}: no segment looks like the {', '.join(missing)}")
-            continue
-        # points that look like no part at all, whichever part they were given
-        lost = zs.min(axis=1) > params.max_part_z + 1.0
-        bad = float(n_seg[lost].sum() / n_seg.sum())
-        if bad > params.max_unexplained:
-            problems.append(f"{hyp.name}: {100 * bad:.0f}% of the points look like no part "
-                            f"of a {stats.category}")
-            continue
-        if best is None or score > best[0]:
-            best = (score, hyp, assign, part_z, local)
+        # the segments as perceived, and cut where the category's parts meet along
+        # the axis (a flashlight's head flares out of its body without a concavity)
+        variants = [obj.segment]
+        cut = _axis_split(obj.segment, local[:, 2] / L, bounds, params)
+        if cut is not None:
+            variants.append(cut)
+        for seg in variants:
+            kinds = [p.kind for p in obj.primitives] if seg is obj.segment else [
+                fit_primitive(pts[seg == k]).kind for k in range(int(seg.max()) + 1)]
+            res = _evaluate(hyp, local, seg, kinds, stats, required, lz, params)
+            if isinstance(res, str):
+                problems.append(f"{hyp.name}{'' if seg is obj.segment else ' (cut)'}: {res}")
+            elif best is None or res[0] > best[0]:
+                best = (*res, hyp, local, seg)
     if best is None:
         raise MatchError(f"the object does not match category {stats.category!r}: "
-                         + "; ".join(problems))
-    score, hyp, assign, part_z, local = best
+                         + "; ".join(dict.fromkeys(problems)))
+    score, assign, part_z, hyp, local, seg = best
     R = _x_axis(hyp, local, seg, assign, names, stats)
     T_robot_obj = np.eye(4)
     T_robot_obj[:3, :3] = R
@@ -536,7 +523,83 @@ def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
     log.info("matched %s (%s, L = %.3f m, score %.2f): %s", stats.category, hyp.name,
              hyp.length, score, {n: p.segments for n, p in parts.items()})
     return Match(stats.category, T_robot_obj, parts, tuple(names[a] for a in assign), hyp.name,
-                 hyp.length, score)
+                 hyp.length, score, seg)
+
+
+def _part_bounds(stats: CategoryStats) -> np.ndarray:
+    """Normalised axis positions where consecutive on-axis parts meet (training means)."""
+    on = sorted((p for p in stats.parts if p.on_axis and p.span is not None),
+                key=lambda p: p.mean[0])
+    return np.array([(a.span[1] + b.span[0]) / 2 for a, b in zip(on, on[1:], strict=False)])
+
+
+def _axis_split(seg: np.ndarray, t: np.ndarray, bounds: np.ndarray,
+                params: MatchingParams) -> np.ndarray | None:
+    """Segments cut at the part boundaries ``bounds`` along the axis (``t`` (N,) = z / L).
+
+    A segment is cut only where both sides keep ``min_part_points`` points.
+    Returns new (N,) labels, or None if nothing was cut.
+    """
+    if len(bounds) == 0:
+        return None
+    out = seg.copy()
+    nxt = int(seg.max()) + 1
+    cut = False
+    for s in range(int(seg.max()) + 1):
+        idx = np.flatnonzero(seg == s)
+        slot = np.searchsorted(bounds, t[idx])
+        present = np.unique(slot)
+        if len(present) < 2:
+            continue
+        counts = np.array([(slot == k).sum() for k in present])
+        if (counts < params.min_part_points).any():
+            continue
+        for k in present[1:]:
+            out[idx[slot == k]] = nxt
+            nxt += 1
+        cut = True
+    return out if cut else None
+
+
+def _evaluate(hyp: _Hypothesis, local: np.ndarray, seg: np.ndarray, kinds: list[str],
+              stats: CategoryStats, required: set[str], lz: float, params: MatchingParams):
+    """Assign segments to parts under one hypothesis: ``(score, assign (S,), part
+    z-scores)`` or a string saying why the hypothesis fails."""
+    L = hyp.length
+    S = int(seg.max()) + 1
+    n_seg = np.bincount(seg, minlength=S)
+    names = [p.part for p in stats.parts]
+    F = np.stack([features(local[seg == s], L) for s in range(S)])
+    ll, zs = _loglik(F, kinds, stats, params)
+    assign = np.argmax(ll, axis=1)
+    score = float((n_seg * ll[np.arange(S), assign]).sum() / n_seg.sum()) - 0.5 * lz ** 2
+    if stats.pose_prior:
+        score += float(np.log(stats.pose_prior.get(hyp.name, 1.0 / len(POSES))))
+    missing = []
+    part_z = {}
+    for k, name in enumerate(names):
+        mine = np.flatnonzero(assign == k)
+        # the part as a whole (the union of its segments: one view often breaks a
+        # part into several convex patches) must look like the part
+        z_part = np.inf
+        if n_seg[mine].sum() >= params.min_part_points:
+            Fu = features(local[np.isin(seg, mine)], L)[None]
+            _, zu = _loglik(Fu, [kinds[int(mine[np.argmax(n_seg[mine])])]], stats, params)
+            z_part = float(min(zu[0, k], zs[mine, k].min()))
+        if z_part <= params.max_part_z:
+            part_z[name] = z_part
+        elif name in required:
+            missing.append(name)
+        else:
+            score -= 1.0  # an optional part that is not seen costs a little
+    if missing:
+        return f"no segment looks like the {', '.join(missing)}"
+    # points that look like no part at all, whichever part they were given
+    lost = zs.min(axis=1) > params.max_part_z + 1.0
+    bad = float(n_seg[lost].sum() / n_seg.sum())
+    if bad > params.max_unexplained:
+        return f"{100 * bad:.0f}% of the points look like no part of a {stats.category}"
+    return score, assign, part_z
 
 
 def _x_axis(hyp: _Hypothesis, local: np.ndarray, seg: np.ndarray, assign: np.ndarray,

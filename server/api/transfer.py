@@ -288,9 +288,14 @@ def run_cloud_transfer(store, settings, req: TransferRequest, hand, wanted: list
                      n_faces=None) for p in m.parts.values()]
     prims = None
     if res.scene is not None and res.object_index >= 0:
-        names = m.segment_part if m is not None else ()
+        perceived = res.scene.objects[res.object_index]
+        names = [None] * perceived.n_segments
+        if m is not None:  # matching may have cut segments: each one's main part
+            for k in range(perceived.n_segments):
+                sub = np.bincount(m.segment[perceived.segment == k]).argmax()
+                names[k] = m.segment_part[sub]
         prims = [FittedPrimitive(
-            segment=k, part=names[k] if k < len(names) else None, type=pr.kind,
+            segment=k, part=names[k], type=pr.kind,
             centre=Vector3(x=pr.center[0], y=pr.center[1], z=pr.center[2]),
             axes=[Vector3(x=a[0], y=a[1], z=a[2]) for a in pr.axes.T],
             size=pr.size.tolist(), residual=pr.residual)
