@@ -146,3 +146,20 @@ def test_learning_needs_two_meshes_with_every_part():
     no_head = np.where(o.face_part == 0, 1, o.face_part)
     with pytest.raises(ValueError, match="has part 'head'"):
         matching.learn_statistics("hammer", [(o.vertices, o.faces, no_head, o.part_names)] * 2)
+
+
+def test_a_flashlight_head_without_a_concavity_is_found_by_the_axis_cut():
+    stats = _stats("flashlight")
+    head, body = stats.part("head"), stats.part("body")
+    assert body.span[1] < head.span[0] + 0.05  # the body ends where the head begins
+    obj = generate_object("flashlight", 1, NOVEL_SEED, resolution=32)
+    T = rest_pose(obj, -0.6)
+    assert abs(T[2, 2]) < 0.1  # lying on its side (index 0 would stand on its lens)
+    scene = _perceive(obj, T)
+    m = matching.match_parts(scene.objects[0], scene.plane, stats)
+    assert set(m.parts) == {"head", "body"}
+    # perception saw one convex piece; matching cut it where head and body meet
+    assert scene.objects[0].n_segments == 1 and m.segment.max() + 1 == 2
+    for k, name in enumerate(obj.part_names):
+        T_true = T @ part_frame(obj.vertices, obj.faces, np.flatnonzero(obj.face_part == k))
+        assert np.linalg.norm(m.parts[name].T_robot_part[:3, 3] - T_true[:3, 3]) < 0.03
