@@ -86,6 +86,9 @@ class SimTolerances:
     only accurate for features larger than about 0.01 units)."""
     patch_vertices: int = 128
     """Most vertices of one convex object piece (GJK cost grows with it)."""
+    process_cache_files: int = 64
+    """Patch decompositions kept in a process's temporary cache (about 1 MB each
+    for a 10k-face mesh)."""
     patch_concavity: float = 2e-4
     """Metres a patch vertex may lie above the plane of another face of its patch:
     how far inside a concave region a finger may stop early."""
@@ -236,6 +239,23 @@ def _write_patches_obj(path: Path, vertices: np.ndarray, faces: np.ndarray,
     tmp.replace(path)  # atomic: concurrent simulations may share the cache
 
 
+_PROCESS_CACHE: list[tempfile.TemporaryDirectory] = []
+
+
+def _process_cache_dir() -> Path:
+    """This process's temporary patch cache (created on first use, removed at exit)."""
+    if not _PROCESS_CACHE:
+        _PROCESS_CACHE.append(tempfile.TemporaryDirectory(prefix="partgrasp-patches-"))
+    return Path(_PROCESS_CACHE[0].name)
+
+
+def _trim_process_cache(folder: Path) -> None:
+    """Keep the ``TOL.process_cache_files`` newest decompositions of the process cache."""
+    files = sorted(folder.glob("patches-*.obj"), key=lambda p: p.stat().st_mtime_ns)
+    for old in files[: max(0, len(files) - TOL.process_cache_files)]:
+        old.unlink(missing_ok=True)
+
+
 def mesh_key(vertices: np.ndarray, faces: np.ndarray) -> str:
     """Content hash of a mesh and of the patch settings (the cache file name)."""
     h = hashlib.sha1()
@@ -257,7 +277,9 @@ class GraspSim:
             triangle mesh, slow; the reference).
         cache_dir: folder for the patch decomposition, one file per mesh content
             hash (:func:`mesh_key`), reused by later simulations of the same mesh;
-            None decomposes into a temporary folder.
+            None uses a temporary folder of this process (created on first use,
+            removed at exit, holding the ``TOL.process_cache_files`` newest files),
+            so that re-creating a simulation of the same mesh skips the decomposition.
 
     Attributes:
         hand: the :class:`HandDescriptor`.
@@ -289,16 +311,9 @@ class GraspSim:
         try:
             # Mesh files are read once and never again: no cache (it would grow per sim).
             pb.setPhysicsEngineParameter(enableFileCaching=0, physicsClientId=self._cid)
-            tmp = None if cache_dir is not None or object_shape == "trimesh" else \
-                tempfile.TemporaryDirectory(prefix="partgrasp-sim-")
-            try:
-                col = self._object_shape(v, f, object_shape,
-                                         cache_dir if tmp is None else tmp.name)
-                self.object_id = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col,
-                                                    physicsClientId=self._cid)
-            finally:
-                if tmp is not None:  # the file is read by now (the visual converter too)
-                    tmp.cleanup()
+            col = self._object_shape(v, f, object_shape, cache_dir)
+            self.object_id = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col,
+                                                physicsClientId=self._cid)
             self.pieces = len(pb.getCollisionShapeData(self.object_id, -1,
                                                        physicsClientId=self._cid))
             self.hand_id = pb.loadURDF(
@@ -328,13 +343,15 @@ class GraspSim:
             return pb.createCollisionShape(
                 pb.GEOM_MESH, vertices=(v * S).tolist(), indices=f.ravel().tolist(),
                 flags=pb.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=cid)
-        folder = Path(cache_dir)
+        folder = _process_cache_dir() if cache_dir is None else Path(cache_dir)
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f"patches-{mesh_key(v, f)}.obj"
         if not path.exists():
             patches = convex_patches(v, f)
             _write_patches_obj(path, v, f, patches, S)
             log.debug("object decomposed into %d convex patches (%s)", len(patches), path)
+            if cache_dir is None:
+                _trim_process_cache(folder)
         return pb.createCollisionShape(pb.GEOM_MESH, fileName=str(path), physicsClientId=cid)
 
     def _pose_from_pb(self, position, quaternion_xyzw) -> np.ndarray:
