@@ -31,7 +31,16 @@ a finger may skip ``floor(d / (step * b))`` closing steps at once, ``b`` being a
 bound on how far any of its points moves per unit of its closing parameter. The
 step in which a finger would first overlap the object is refined by three
 bisections. A pose reached this way never overlaps the object, and since the
-hand starts outside, it cannot slip wholly inside the hollow concave mesh either.
+hand starts outside, it cannot slip wholly inside it either. The object is
+collided as convex surface patches whose hulls cover the true surface
+(:mod:`planner.sim`): their clearance is a lower bound of the true one, so the
+advancement stays safe, and fingers stop at most ``patch_concavity`` (0.2 mm)
+early in concave regions, well inside the contact window; contacts are rays on
+the true mesh.
+
+Cost per candidate (``bench/planner.py``, 15.7k-face handle): about 16 (Panda)
+and 27 (BH8) closest-point queries of 0.15 / 0.6 ms each; the GWS hull (Qhull,
+6-D, 48-80 wrenches) is now the larger share.
 
 Frames (``T_to_from``, ``p_to = T_to_from @ p_from``): the object frame is the
 category's canonical frame; the *part frame* is defined by :func:`part_frame`;
@@ -45,6 +54,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -462,7 +472,8 @@ def _evaluate_closed(sim: GraspSim, mu: float, edges: int, tol: PlannerTolerance
 def execute_grasp_at(sim_or_object: GraspSim | tuple[np.ndarray, np.ndarray],
                      hand: HandDescriptor | str, T_obj_tcp: np.ndarray, *,
                      mu: float = DEFAULT_MU, edges: int = DEFAULT_EDGES,
-                     tol: PlannerTolerances = TOL) -> GraspOutcome:
+                     tol: PlannerTolerances = TOL,
+                     cache_dir: str | Path | None = None) -> GraspOutcome:
     """Place the open hand at ``T_obj_tcp``, close it, and evaluate the grasp.
 
     No approach search: this is what grasp transfer needs to test a template
@@ -476,13 +487,15 @@ def execute_grasp_at(sim_or_object: GraspSim | tuple[np.ndarray, np.ndarray],
         T_obj_tcp: (4, 4) float, TCP pose in the object frame.
         mu, edges: friction model of the quality measure.
         tol: planner tolerances.
+        cache_dir: patch-decomposition cache of a temporary simulation
+            (:class:`planner.sim.GraspSim`); unused when a simulation is given.
 
     Returns:
         The :class:`GraspOutcome`.
     """
     hand = get_hand(hand) if isinstance(hand, str) else hand
     own = not isinstance(sim_or_object, GraspSim)
-    sim = GraspSim(*sim_or_object, hand) if own else sim_or_object
+    sim = GraspSim(*sim_or_object, hand, cache_dir=cache_dir) if own else sim_or_object
     if sim.hand.name != hand.name:
         raise ValueError(f"simulation holds hand {sim.hand.name!r}, not {hand.name!r}")
     try:
@@ -543,7 +556,8 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, part_faces: np.ndarray,
                 part: str = "", mu: float = DEFAULT_MU, edges: int = DEFAULT_EDGES,
                 min_epsilon: float = 0.0, sim: GraspSim | None = None,
                 progress: Callable[[int, int], None] | None = None,
-                tol: PlannerTolerances = TOL) -> PlanResult:
+                tol: PlannerTolerances = TOL,
+                cache_dir: str | Path | None = None) -> PlanResult:
     """Plan up to ``n_grasps`` stable grasps of one object part.
 
     Args:
@@ -564,6 +578,9 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, part_faces: np.ndarray,
         progress: called as ``progress(candidates_done, grasps_found)`` after
             each candidate.
         tol: planner tolerances.
+        cache_dir: folder caching the object's convex-patch decomposition
+            (e.g. ``$PARTGRASP_HOME/cache``) when no ``sim`` is given; None
+            uses the process's temporary cache (:class:`planner.sim.GraspSim`).
 
     Returns:
         :class:`PlanResult` with the grasps (in the order found) and statistics.
@@ -594,7 +611,7 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, part_faces: np.ndarray,
     max_candidates = 100 * n_grasps if max_candidates is None else int(max_candidates)
 
     own = sim is None
-    sim = GraspSim(v, f, hand) if own else sim
+    sim = GraspSim(v, f, hand, cache_dir=cache_dir) if own else sim
     t0 = time.perf_counter()
     q0, r0 = sim.queries, sim.rays
     rejections = dict.fromkeys(REJECTIONS, 0)
