@@ -277,6 +277,13 @@ def add_hand(store: Store, urdf, descriptor) -> HandInfo:
 # -- planning -----------------------------------------------------------------
 
 
+def cache_dir(store: Store):
+    """``$PARTGRASP_HOME/cache``: derived data (collision decompositions) kept across runs."""
+    path = store.path.parent / "cache"
+    path.mkdir(exist_ok=True)
+    return path
+
+
 def plan_part(store: Store, object_id: int, part: str, hand_name: str, *, n_grasps: int,
               seed: int = 0, max_candidates: int | None = None,
               progress: Progress | None = None) -> dict:
@@ -301,7 +308,7 @@ def plan_part(store: Store, object_id: int, part: str, hand_name: str, *, n_gras
     result = plan_grasps(
         vertices, faces, idx, seg.face_sdf, hand, n_grasps=n_grasps, seed=seed,
         max_candidates=max_candidates, grasp_prohibited=part_row.grasp_prohibited, part=part,
-        progress=on_candidate,
+        progress=on_candidate, cache_dir=cache_dir(store),
     )
     T_obj_part = part_frame(vertices, faces, idx)
     T_part_obj = np.linalg.inv(T_obj_part)
