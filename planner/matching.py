@@ -527,10 +527,11 @@ def match_parts(obj: PerceivedObject, plane: Plane, stats: CategoryStats, *,
 
 
 def _part_bounds(stats: CategoryStats) -> np.ndarray:
-    """Normalised axis positions where consecutive on-axis parts meet (training means)."""
-    on = sorted((p for p in stats.parts if p.on_axis and p.span is not None),
-                key=lambda p: p.mean[0])
-    return np.array([(a.span[1] + b.span[0]) / 2 for a, b in zip(on, on[1:], strict=False)])
+    """Normalised axis positions where parts stacked along the axis meet (training
+    means); parts whose spans overlap (a mug's handle beside its body) give none."""
+    on = sorted((p for p in stats.parts if p.span is not None), key=lambda p: p.mean[0])
+    return np.array([(a.span[1] + b.span[0]) / 2 for a, b in zip(on, on[1:], strict=False)
+                     if a.span[1] <= b.span[0] + 0.05])
 
 
 def _axis_split(seg: np.ndarray, t: np.ndarray, bounds: np.ndarray,
