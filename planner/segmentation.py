@@ -68,6 +68,11 @@ class Tolerances:
     to for gco, which works on int32 terms. ``em_threshold`` and
     ``em_iterations`` are CGAL's EM stopping rule (relative log-likelihood
     gain, at most 10 iterations), ``kmeans_iterations`` its k-means limit.
+    ``fit_samples``: faces drawn for the default mode's mixture.
+    ``expansion_sweeps``: sweeps over all labels of the default mode's alpha
+    expansion (gco); a second sweep lowered the energy by at most 0.1% on
+    generated objects and a 50k-face hammer (10 of 11 unchanged) and costs as
+    much as the first, so one is run (-1 runs to convergence).
     """
 
     probability: float = 5e-6
@@ -77,6 +82,7 @@ class Tolerances:
     em_iterations: int = 10
     kmeans_iterations: int = 10
     fit_samples: int = 5000
+    expansion_sweeps: int = 1
 
 
 TOL = Tolerances()
@@ -555,9 +561,10 @@ def alpha_expansion(
 ) -> np.ndarray:
     """Potts-model alpha-expansion graph cut with gco (Boykov-Kolmogorov max-flow).
 
-    Minimises ``sum_i unary[i, l_i] + sum_(i,j) w_ij [l_i != l_j]``. Terms are
-    scaled to int32 (largest term ``gco_max_term``) because gco optimises
-    integer energies.
+    Runs ``tol.expansion_sweeps`` sweeps over the labels to lower
+    ``sum_i unary[i, l_i] + sum_(i,j) w_ij [l_i != l_j]``. Terms are scaled
+    to int32 (largest term ``gco_max_term``) because gco optimises integer
+    energies.
 
     Parameters
     ----------
@@ -597,7 +604,7 @@ def alpha_expansion(
         gc.set_smooth_cost((1 - np.eye(k)).astype(np.intc))
         for i in np.flatnonzero(init != 0):  # gco starts every site at label 0
             gc.init_label_at_site(int(i), int(init[i]))
-        gc.expansion(-1)
+        gc.expansion(tol.expansion_sweeps)
         labels = np.asarray(gc.get_labels(), dtype=np.int64)
     finally:
         gc.destroy_graph()
