@@ -70,9 +70,10 @@ class Tolerances:
     gain, at most 10 iterations), ``kmeans_iterations`` its k-means limit.
     ``fit_samples``: faces drawn for the default mode's mixture.
     ``expansion_sweeps``: sweeps over all labels of the default mode's alpha
-    expansion (gco); a second sweep lowered the energy by at most 0.1% on
-    generated objects and a 50k-face hammer (10 of 11 unchanged) and costs as
-    much as the first, so one is run (-1 runs to convergence).
+    expansion (gco), -1 until convergence. One sweep saves about 40% of the
+    graph cut (0.5 s of 1.7 s on a 50k-face hammer) and changed the energy by
+    at most 0.1%, but cost part-mapping accuracy on flashlights of the
+    generated data set (0.978 -> 0.941, seed 0), so the default converges.
     """
 
     probability: float = 5e-6
@@ -82,7 +83,7 @@ class Tolerances:
     em_iterations: int = 10
     kmeans_iterations: int = 10
     fit_samples: int = 5000
-    expansion_sweeps: int = 1
+    expansion_sweeps: int = -1
 
 
 TOL = Tolerances()
