@@ -333,10 +333,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
             say=print,
         )
     print(f"{'category':<13} {'objects':>7} {'segmented':>9} {'segments':>8} {'parts':>5} "
-          f"{'grasps':>6}")
+          f"{'grasps':>6} {'templates':>9}")
     for name, row in summary.items():
         print(f"{name:<13} {row['objects']:>7} {row['segmented']:>9} {row['segments']:>8} "
-              f"{row['parts']:>5} {row['grasps']:>6}")
+              f"{row['parts']:>5} {row['grasps']:>6} {row['templates']:>9}")
     if args.no_serve:
         return 0
     print("the REST API needs a key: partgrasp keys create --role robot (or tutor, admin)")

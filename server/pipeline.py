@@ -390,7 +390,8 @@ def _run_parallel(fn, jobs: list[tuple], workers: int, progress: Progress) -> li
     return results
 
 
-def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5, seed: int = 0,
+def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5,
+             templates_per_part: int = 10, seed: int = 0,
              workers: int | None = None, progress: ProgressFactory = _no_progress,
              say: Callable[[str], None] = log.info) -> dict:
     """The offline pipeline on the embedded default, picking up where it left off.
@@ -399,7 +400,8 @@ def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5, see
     registers the built-in hands, segments every unsegmented object (mapping
     segments to the category's parts with default labels) and plans
     ``grasps_per_part`` grasps with ``hand`` on every labelled part that has
-    none yet. Returns a summary per category.
+    none yet, and builds ``templates_per_part`` templates per part for every
+    category without templates of ``hand``. Returns a summary per category.
     """
     import os
 
@@ -444,7 +446,57 @@ def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5, see
         finally:
             close()
         say(f"planned grasps on {len(jobs)} parts")
+    build_missing_templates(store, hand=hand, per_part=templates_per_part, seed=seed,
+                            progress=progress, say=say)
     return demo_summary(store, hand)
+
+
+def labelled_instances(store: Store, category: str) -> dict[str, int]:
+    """How many objects of a category have each part labelled (current segmentations)."""
+    counts: dict[str, int] = {}
+    for obj in store.list_objects(category=category):
+        seg = store.current_segmentation(obj.id)
+        for row in store.list_parts(seg.id) if seg is not None else ():
+            counts[row.name] = counts.get(row.name, 0) + 1
+    return counts
+
+
+def build_missing_templates(store: Store, *, hand: str, per_part: int, seed: int = 0,
+                            progress: ProgressFactory = _no_progress,
+                            say: Callable[[str], None] = log.info) -> None:
+    """Build templates of ``hand`` (stored labels) for every category that has none.
+
+    Each build is a checkpointed job (``server.jobs``): an interrupted demo
+    resumes its unfinished build instead of starting another.
+    """
+    from server import jobs
+
+    for category in categories.CATEGORIES:
+        if (store.query_templates(category=category, hand=hand, limit=1)
+                or not store.list_objects(category=category)):
+            continue
+        if max(labelled_instances(store, category).values(), default=0) < 2:
+            say(f"templates {category}: skipped (no part is labelled on two or more objects)")
+            continue
+        params = {"category": category, "hand": hand, "per_part": per_part, "seed": seed,
+                  "labels": "stored"}
+        pending = [j for j in store.list_jobs(kind="templates_build")
+                   if j.params.get("category") == category and j.params.get("hand") == hand
+                   and j.status in ("queued", "running")]
+        update, close = progress(1, f"templates {category}")
+        try:
+            job_id = pending[0].id if pending else jobs.create_job(store.path, "templates_build",
+                                                                    params)
+            status = jobs.run_job(store.path, job_id, progress=update)
+        except ValueError as exc:  # e.g. fewer than two labelled instances of every part
+            say(f"templates {category}: skipped ({exc})")
+            continue
+        finally:
+            close()
+        if status["status"] == "done":
+            say(f"templates {category}: {status['result']['templates']} stored")
+        else:
+            say(f"templates {category}: {status['status']} {status.get('error') or ''}")
 
 
 def demo_summary(store: Store, hand: str) -> dict:
@@ -453,7 +505,7 @@ def demo_summary(store: Store, hand: str) -> dict:
     grasps = store.list_grasps(hand=hand)
     for obj in store.list_objects():
         row = summary.setdefault(obj.category, {"objects": 0, "segmented": 0, "segments": 0,
-                                                "parts": 0, "grasps": 0})
+                                                "parts": 0, "grasps": 0, "templates": 0})
         row["objects"] += 1
         seg = store.current_segmentation(obj.id)
         if seg is not None:
@@ -463,6 +515,8 @@ def demo_summary(store: Store, hand: str) -> dict:
     by_object = {o.id: o.category for o in store.list_objects()}
     for g in grasps:
         summary[by_object[g.object_id]]["grasps"] += 1
+    for category, row in summary.items():
+        row["templates"] = len(store.query_templates(category=category, hand=hand, limit=100_000))
     return summary
 
 

@@ -1,0 +1,31 @@
+"""The demo's offline pipeline: it fills an empty store and resumes where it left off."""
+
+from __future__ import annotations
+
+from db import Store
+from planner import dataset
+from server import pipeline
+
+
+def test_run_demo_builds_everything_once(tmp_path):
+    objects = [dataset.generate_object("hammer", i, 0, resolution=24) for i in range(2)]
+    objects.append(dataset.generate_object("mug", 0, 0, resolution=24))
+    messages: list[str] = []
+    with Store(tmp_path / "s.sqlite") as store:
+        pipeline.store_generated(store, objects)
+        summary = pipeline.run_demo(store, grasps_per_part=1, templates_per_part=4, workers=1,
+                                    say=messages.append)
+        assert summary["hammer"]["objects"] == 2 and summary["hammer"]["segmented"] == 2
+        assert summary["hammer"]["parts"] >= 2 and summary["hammer"]["grasps"] >= 2
+        assert summary["hammer"]["templates"] > 0
+        # one mug cannot give templates: a template needs a second instance to transfer to
+        assert summary["mug"]["templates"] == 0
+        assert any("templates mug: skipped" in m for m in messages)
+        counts = store.counts()
+
+        messages.clear()
+        again = pipeline.run_demo(store, grasps_per_part=1, templates_per_part=4, workers=1,
+                                  say=messages.append)
+        assert again == summary
+        assert store.counts() == counts  # nothing planned, segmented or built twice
+        assert not any("segmented" in m or "planned" in m for m in messages)
