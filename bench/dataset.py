@@ -7,13 +7,19 @@ Prints wall time for the whole set, per category, and face-count statistics.
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from planner import dataset
+# Run as a file, bench/ is first on sys.path and bench/planner.py would shadow the
+# planner package: drop it (python -m bench.<name> needs nothing).
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from planner import dataset  # noqa: E402
 
 
 def main() -> None:

@@ -17,12 +17,18 @@ shadows the ``planner`` package).
 
 from __future__ import annotations
 
+import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
+
+# Run as a file, bench/ is first on sys.path and bench/planner.py would shadow the
+# planner package: drop it (python -m bench.<name> needs nothing).
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def build(path: Path, min_faces: int = 50_000) -> int:
