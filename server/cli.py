@@ -221,7 +221,7 @@ def cmd_segment(args: argparse.Namespace) -> int:
         _write_json(args.json, seg.to_json_dict())
         print(
             f"{len(mesh.faces)} faces -> {seg.n_segments} segments in "
-            f"{sum(seg.time_s.values()):.2f} s; wrote {args.json}"
+            f"{seg.time_s['total']:.2f} s; wrote {args.json}"
         )
         return 0
 
