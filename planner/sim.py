@@ -234,9 +234,12 @@ def _write_patches_obj(path: Path, vertices: np.ndarray, faces: np.ndarray,
         chunks += [f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in (vertices[vi] * scale).tolist()]
         chunks += [f"f {a} {b} {c}\n" for a, b, c in (inv.reshape(-1, 3) + offset).tolist()]
         offset += len(vi)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text("".join(chunks))
-    tmp.replace(path)  # atomic: concurrent simulations may share the cache
+    # Atomic, and a temporary file of its own: processes that plan parts of the same
+    # object at the same time write the same cache entry.
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=path.stem, suffix=".tmp",
+                                     delete=False) as tmp:
+        tmp.write("".join(chunks))
+    Path(tmp.name).replace(path)
 
 
 _PROCESS_CACHE: list[tempfile.TemporaryDirectory] = []
