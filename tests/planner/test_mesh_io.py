@@ -33,6 +33,16 @@ def _sphere() -> trimesh.Trimesh:
     return trimesh.creation.icosphere(subdivisions=3, radius=0.05)
 
 
+def _dirty_box() -> tuple[np.ndarray, np.ndarray]:
+    """A box with one vertex per face corner (36), a zero-area face and a repeated face."""
+    box = _box()
+    corners = box.triangles.reshape(-1, 3)
+    a, b = box.vertices[0], box.vertices[1]
+    vertices = np.vstack([corners, [a, a, b]])
+    faces = np.vstack([np.arange(36).reshape(12, 3), [[36, 37, 38]], [[0, 1, 2]]])
+    return vertices, faces
+
+
 def _raw(vertices, faces) -> trimesh.Trimesh:
     """A mesh exactly as given (trimesh must not merge or fix anything)."""
     return trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
@@ -114,12 +124,7 @@ def test_result_arrays_are_read_only(tmp_path):
 
 
 def test_duplicate_vertices_degenerate_and_duplicate_faces_are_repaired(tmp_path):
-    box = _box()
-    # one vertex per face corner (36), plus a zero-area face and a repeated face
-    corners = box.triangles.reshape(-1, 3)
-    a, b = box.vertices[0], box.vertices[1]
-    vertices = np.vstack([corners, [a, a, b]])
-    faces = np.vstack([np.arange(36).reshape(12, 3), [[36, 37, 38]], [[0, 1, 2]]])
+    vertices, faces = _dirty_box()
     path = _write(tmp_path, "dirty.ply", _export(_raw(vertices, faces), "ply"))
     m = load_mesh(path)
 
@@ -446,11 +451,7 @@ def test_store_header_counts_match():
 
 def test_read_mesh_keeps_every_face_in_file_order(tmp_path):
     """Per-face outputs (segment MESH --json) must index the file's own faces."""
-    box = _box()
-    corners = box.triangles.reshape(-1, 3)
-    a, b = box.vertices[0], box.vertices[1]
-    vertices = np.vstack([corners, [a, a, b]])
-    faces = np.vstack([np.arange(36).reshape(12, 3), [[36, 37, 38]], [[0, 1, 2]]])
+    vertices, faces = _dirty_box()
     path = _write(tmp_path, "dirty.ply", _export(_raw(vertices, faces), "ply"))
 
     m = read_mesh(path, units="mm")
