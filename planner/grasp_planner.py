@@ -60,7 +60,7 @@ import numpy as np
 
 from planner.contacts import Contacts
 from planner.hands import HandDescriptor, get_hand
-from planner.quality import DEFAULT_EDGES, DEFAULT_MU, GraspQuality, grasp_quality, object_radius
+from planner.quality import DEFAULT_EDGES, DEFAULT_MU, GraspQuality, grasp_quality
 from planner.sim import GraspSim, farthest_points, invert
 
 log = logging.getLogger(__name__)
@@ -426,16 +426,6 @@ def close_fingers(sim: GraspSim, tol: PlannerTolerances = TOL) -> tuple[np.ndarr
     return q, touched
 
 
-def _object_centre(sim: GraspSim) -> tuple[np.ndarray, float]:
-    cached = getattr(sim, "_centre_radius", None)
-    if cached is None:
-        m = sim.mesh
-        centre = np.asarray(m.center_mass if m.is_volume else m.centroid, dtype=np.float64)
-        cached = (centre, object_radius(m.vertices, centre))
-        sim._centre_radius = cached
-    return cached
-
-
 def _grasp_contacts(sim: GraspSim, tol: PlannerTolerances) -> tuple[Contacts, int, float]:
     """Contacts at the current pose, number of fingers touching, smallest clearance."""
     clear = sim.link_clearance(tol.contact_window)
@@ -457,7 +447,7 @@ def _evaluate_closed(sim: GraspSim, mu: float, edges: int, tol: PlannerTolerance
     """Contacts, finger count, penetration flag and quality of the current closed hand."""
     contacts, fingers, min_clear = _grasp_contacts(sim, tol)
     penetrates = min_clear < -tol.penetration or bool(sim.links_inside().any())
-    centre, radius = _object_centre(sim)
+    centre, radius = sim.centre_radius
     if fingers >= 2 and not penetrates:
         quality = grasp_quality(contacts.points, contacts.normals, center=centre, radius=radius,
                                 mu=mu, edges=edges)

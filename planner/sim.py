@@ -51,6 +51,7 @@ import hashlib
 import logging
 import tempfile
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -58,6 +59,7 @@ import numpy as np
 
 from planner.contacts import Contacts
 from planner.hands import HandDescriptor
+from planner.quality import object_radius
 
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh
@@ -556,6 +558,17 @@ class GraspSim:
         self.set_hand(T_keep, q_keep)
         self._motion_bounds = reach
         return reach
+
+    @cached_property
+    def centre_radius(self) -> tuple[np.ndarray, float]:
+        """The object's centre of mass (its centroid if open) and torque radius, metres.
+
+        Returns ``(centre (3,) float64, radius)`` in the object frame, as the
+        grasp quality measure needs them (``planner.quality.object_radius``).
+        """
+        m = self.mesh
+        centre = np.asarray(m.center_mass if m.is_volume else m.centroid, dtype=np.float64)
+        return centre, object_radius(m.vertices, centre)
 
     def hand_reach(self) -> float:
         """How far (metres) the open hand reaches past its GCP along the approach direction."""

@@ -36,7 +36,7 @@ import numpy as np
 from planner.grasp_planner import TOL as PLANNER_TOL
 from planner.grasp_planner import close_fingers, execute_grasp_at, part_frame
 from planner.hands import HandDescriptor
-from planner.quality import DEFAULT_EDGES, DEFAULT_MU, grasp_quality, object_radius
+from planner.quality import DEFAULT_EDGES, DEFAULT_MU, grasp_quality
 from planner.sim import GraspSim, farthest_points
 
 log = logging.getLogger(__name__)
@@ -219,16 +219,6 @@ class SimCache:
         self.close()
 
 
-def _centre_radius(sim: GraspSim) -> tuple[np.ndarray, float]:
-    cached = getattr(sim, "_transfer_centre_radius", None)
-    if cached is None:
-        m = sim.mesh
-        centre = np.asarray(m.center_mass if m.is_volume else m.centroid, dtype=np.float64)
-        cached = (centre, object_radius(m.vertices, centre))
-        sim._transfer_centre_radius = cached
-    return cached
-
-
 def _quality_ignoring_collision(sim: GraspSim, mu: float, edges: int) -> tuple[bool, float]:
     """Force closure and epsilon of the closed hand's contacts, whatever its overlap.
 
@@ -246,7 +236,7 @@ def _quality_ignoring_collision(sim: GraspSim, mu: float, edges: int) -> tuple[b
     keep = np.concatenate([np.flatnonzero(g)[farthest_points(c.points[g],
                                                              tol.max_contacts_per_finger)]
                            for g in groups if g.any()])
-    centre, radius = _centre_radius(sim)
+    centre, radius = sim.centre_radius
     q = grasp_quality(c.points[keep], c.normals[keep], center=centre, radius=radius, mu=mu,
                       edges=edges)
     return bool(q.force_closure), float(q.epsilon) if q.force_closure else 0.0
