@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.categories import Category, PartSpec
+from planner.categories import Category
 
 OBJECT_SOURCES = ("generated", "imported")
 OBJECT_STATUSES = ("unsegmented", "segmented", "labelled", "templates_built")
@@ -63,25 +63,13 @@ def _field_eq(a: Any, b: Any) -> bool:
 
 
 @dataclass(frozen=True)
-class CategoryRow:
-    """A stored category and its part vocabulary (in vocabulary order)."""
+class CategoryRow(Category):
+    """A stored category and its part vocabulary (in vocabulary order).
 
-    name: str
-    description: str
-    default_count: int
-    length_m: tuple[float, float]
-    parts: tuple[PartSpec, ...]
-
-    @property
-    def part_names(self) -> tuple[str, ...]:
-        return tuple(p.name for p in self.parts)
-
-    def part(self, name: str) -> PartSpec:
-        """Vocabulary entry ``name``; ``KeyError`` if the category has no such part."""
-        for p in self.parts:
-            if p.name == name:
-                return p
-        raise KeyError(f"category {self.name!r} has no part {name!r}")
+    The same fields and helpers (``part_names``, ``part``) as
+    ``planner.categories.Category``; the stored vocabulary may hold part names
+    tutors added to the built-in one.
+    """
 
     def to_category(self) -> Category:
         """The equivalent ``planner.categories.Category``."""
