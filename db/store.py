@@ -767,12 +767,8 @@ class Store:
         items = [dict(r) for r in rows]
         if not items:
             return []
-        Ts = np.stack([np.asarray(r["T_part_tcp"], dtype=np.float64) for r in items])
-        if Ts.shape[1:] != (4, 4):
-            raise ValueError(f"T_part_tcp must be (4, 4), got {Ts.shape[1:]}")
-        bad = np.flatnonzero(~codec.is_rigid(Ts))
-        if bad.size:
-            raise ValueError(f"T_part_tcp of grasp rows {bad.tolist()} is not rigid")
+        _require_rigid(np.stack([np.asarray(r["T_part_tcp"], dtype=np.float64) for r in items]),
+                       "T_part_tcp of grasp rows")
         ids = []
         with self.transaction():
             categories: dict[int, CategoryRow] = {}
@@ -858,16 +854,11 @@ class Store:
             return []
         for r in items:
             r.setdefault("T_part_tcp_initial", r["T_part_tcp"])
-        Ts = np.stack([
+        _require_rigid(np.stack([
             np.stack([np.asarray(r["T_part_tcp"], dtype=np.float64),
                       np.asarray(r["T_part_tcp_initial"], dtype=np.float64)])
             for r in items
-        ])
-        if Ts.shape[2:] != (4, 4):
-            raise ValueError(f"transforms must be (4, 4), got {Ts.shape[2:]}")
-        bad = np.flatnonzero(~codec.is_rigid(Ts).all(axis=1))
-        if bad.size:
-            raise ValueError(f"T_part_tcp(_initial) of template rows {bad.tolist()} not rigid")
+        ]), "T_part_tcp(_initial) of template rows")
         q = np.array([[r["transferability"], r["q0"], r["q1"], r["q2"], r["sc"]] for r in items],
                      dtype=np.float64)
         ok = np.isfinite(q).all(axis=1) & (q[:, 2] >= 0)
@@ -1253,6 +1244,16 @@ def _filters(*pairs: tuple[str, Any]) -> tuple[str, list[Any]]:
     if not cols:
         return " WHERE 1", []
     return " WHERE " + " AND ".join(f"{c} = ?" for c, _ in cols), [v for _, v in cols]
+
+
+def _require_rigid(Ts: np.ndarray, what: str) -> None:
+    """Raise ``ValueError`` naming the rows of ``Ts`` (N, ..., 4, 4) that are not rigid."""
+    if Ts.shape[-2:] != (4, 4):
+        raise ValueError(f"{what}: transforms must be (4, 4), got {Ts.shape[-2:]}")
+    ok = codec.is_rigid(Ts.reshape(-1, 4, 4)).reshape(len(Ts), -1).all(axis=1)
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        raise ValueError(f"{what} {bad.tolist()} not rigid")
 
 
 def _check_label(label: str) -> str:
