@@ -400,8 +400,9 @@ def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5,
     registers the built-in hands, segments every unsegmented object (mapping
     segments to the category's parts with default labels) and plans
     ``grasps_per_part`` grasps with ``hand`` on every labelled part that has
-    none yet, and builds ``templates_per_part`` templates per part for every
-    category without templates of ``hand``. Returns a summary per category.
+    none yet, fits global transferability weights if none are stored, and
+    builds ``templates_per_part`` templates per part for every category without
+    templates of ``hand``. Returns a summary per category.
     """
     import os
 
@@ -446,6 +447,7 @@ def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5,
         finally:
             close()
         say(f"planned grasps on {len(jobs)} parts")
+    ensure_global_weights(store, hand=hand, seed=seed, progress=progress, say=say)
     build_missing_templates(store, hand=hand, per_part=templates_per_part, seed=seed,
                             progress=progress, say=say)
     return demo_summary(store, hand)
@@ -461,6 +463,37 @@ def labelled_instances(store: Store, category: str) -> dict[str, int]:
     return counts
 
 
+def ensure_global_weights(store: Store, *, hand: str, seed: int = 0,
+                          grasps_per_instance: int = 1,
+                          progress: ProgressFactory = _no_progress,
+                          say: Callable[[str], None] = log.info) -> None:
+    """Fit and store global transferability weights (eq. 3) if the store has none.
+
+    Template builds without stored weights fit their own on one category's
+    candidates, which are too few and too alike for three weights (a category
+    whose grasps all transfer well gets w = [0, 0, 1]); one fit over every
+    category's parts is what the paper's correlation analysis does. Runs as a
+    checkpointed ``weights_fit`` job on the stored labels; skipped with a
+    message when the store holds too few labelled instances.
+    """
+    try:
+        store.get_weights(None)
+        return
+    except NotFound:
+        pass
+    if not any(max(labelled_instances(store, c).values(), default=0) >= 2
+               for c in categories.CATEGORIES):
+        say("weights: skipped (no part is labelled on two or more objects)")
+        return
+    params = {"category": "all", "hand": hand, "seed": seed, "labels": "stored",
+              "grasps_per_instance": grasps_per_instance}
+    status = _run_resumable_job(store, "weights_fit", params, "weights", progress, say)
+    if status is not None and status["status"] == "done":
+        r = status["result"]
+        say(f"weights: w = {[round(x, 3) for x in r['w']]}, R^2 {r['r2']:.3f} "
+            f"on {r['n_samples']} transfers")
+
+
 def build_missing_templates(store: Store, *, hand: str, per_part: int, seed: int = 0,
                             progress: ProgressFactory = _no_progress,
                             say: Callable[[str], None] = log.info) -> None:
@@ -469,8 +502,6 @@ def build_missing_templates(store: Store, *, hand: str, per_part: int, seed: int
     Each build is a checkpointed job (``server.jobs``): an interrupted demo
     resumes its unfinished build instead of starting another.
     """
-    from server import jobs
-
     for category in categories.CATEGORIES:
         if (store.query_templates(category=category, hand=hand, limit=1)
                 or not store.list_objects(category=category)):
@@ -480,23 +511,38 @@ def build_missing_templates(store: Store, *, hand: str, per_part: int, seed: int
             continue
         params = {"category": category, "hand": hand, "per_part": per_part, "seed": seed,
                   "labels": "stored"}
-        pending = [j for j in store.list_jobs(kind="templates_build")
-                   if j.params.get("category") == category and j.params.get("hand") == hand
-                   and j.status in ("queued", "running")]
-        update, close = progress(1, f"templates {category}")
-        try:
-            job_id = pending[0].id if pending else jobs.create_job(store.path, "templates_build",
-                                                                    params)
-            status = jobs.run_job(store.path, job_id, progress=update)
-        except ValueError as exc:  # e.g. fewer than two labelled instances of every part
-            say(f"templates {category}: skipped ({exc})")
+        status = _run_resumable_job(store, "templates_build", params, f"templates {category}",
+                                    progress, say)
+        if status is None:
             continue
-        finally:
-            close()
         if status["status"] == "done":
             say(f"templates {category}: {status['result']['templates']} stored")
         else:
             say(f"templates {category}: {status['status']} {status.get('error') or ''}")
+
+
+def _run_resumable_job(store: Store, kind: str, params: dict, label: str,
+                       progress: ProgressFactory, say: Callable[[str], None]) -> dict | None:
+    """Resume the unfinished ``kind`` job with these parameters, or start one; its status.
+
+    ``None`` (after saying why) when the job cannot start, e.g. too few
+    labelled instances.
+    """
+    from server import jobs
+
+    keys = ("category", "hand")
+    pending = [j for j in store.list_jobs(kind=kind)
+               if all(j.params.get(k) == params[k] for k in keys)
+               and j.status in ("queued", "running")]
+    update, close = progress(1, label)
+    try:
+        job_id = pending[0].id if pending else jobs.create_job(store.path, kind, params)
+        return jobs.run_job(store.path, job_id, progress=update)
+    except ValueError as exc:
+        say(f"{label}: skipped ({exc})")
+        return None
+    finally:
+        close()
 
 
 def demo_summary(store: Store, hand: str) -> dict:

@@ -21,6 +21,11 @@ def test_run_demo_builds_everything_once(tmp_path):
         # one mug cannot give templates: a template needs a second instance to transfer to
         assert summary["mug"]["templates"] == 0
         assert any("templates mug: skipped" in m for m in messages)
+        # one global weights fit over all categories, used by every template build
+        weights = store.get_weights(None)
+        assert weights.category is None and weights.n_samples >= 2
+        builds = [j for j in store.list_jobs(kind="templates_build") if j.status == "done"]
+        assert builds and all(j.result["weights"] == list(weights.w) for j in builds)
         counts = store.counts()
 
         messages.clear()
@@ -28,4 +33,5 @@ def test_run_demo_builds_everything_once(tmp_path):
                                   say=messages.append)
         assert again == summary
         assert store.counts() == counts  # nothing planned, segmented or built twice
-        assert not any("segmented" in m or "planned" in m for m in messages)
+        assert not any("segmented" in m or "planned" in m or "weights" in m for m in messages)
+        assert store.get_weights(None).id == weights.id
