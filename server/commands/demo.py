@@ -1,0 +1,144 @@
+"""``demo`` (the offline pipeline, then the servers) and ``demo robot`` (the online phase)."""
+
+from __future__ import annotations
+
+import argparse
+
+from server.commands.common import (
+    Subparsers,
+    UsageError,
+    add_json_option,
+    command,
+    open_store,
+    progress_bar,
+    write_json,
+)
+from server.commands.serve import add_serve_options, cmd_serve
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from server import pipeline
+
+    if not 1 <= args.grasps <= 100:
+        raise UsageError("--grasps must be between 1 and 100")
+    with open_store(args) as store:
+        print(f"store: {store.path}")
+        summary = pipeline.run_demo(
+            store, hand=args.hand, grasps_per_part=args.grasps, progress=progress_bar,
+            say=print,
+        )
+    print(f"{'category':<13} {'objects':>7} {'segmented':>9} {'segments':>8} {'parts':>5} "
+          f"{'grasps':>6} {'templates':>9}")
+    for name, row in summary.items():
+        print(f"{name:<13} {row['objects']:>7} {row['segmented']:>9} {row['segments']:>8} "
+              f"{row['parts']:>5} {row['grasps']:>6} {row['templates']:>9}")
+    if args.no_serve:
+        return 0
+    print("the REST API needs a key: partgrasp keys create --role robot (or tutor, admin)")
+    return cmd_serve(args)
+
+
+def cmd_demo_robot(args: argparse.Namespace) -> int:
+    import time
+
+    from planner import categories
+    from server import online, pipeline
+
+    if not 1 <= args.trials <= 1000:
+        raise UsageError("--trials must be between 1 and 1000")
+    for c in args.category:
+        categories.get(c)
+    viewer = None
+    if args.gui_port is not None:
+        import viser
+
+        viewer = viser.ViserServer(port=args.gui_port)
+        viewer.initial_camera.position = (1.0, 0.45, 0.45)  # behind the depth camera
+        viewer.initial_camera.look_at = (0.55, 0.0, 0.03)  # the table's object region
+        print(f"trials are shown at http://localhost:{viewer.get_port()}")
+    results = []
+    with open_store(args) as store:
+        hand = pipeline.load_hand(store, "panda")
+        seed = online.novel_seed(store) if args.seed is None else args.seed
+        used = {o.params.get("dataset_seed") for o in store.list_objects()
+                if isinstance(o.params, dict)}
+        if seed in used:
+            raise UsageError(f"--seed {seed} is the seed of stored (training) objects")
+        print(f"novel objects: data-set seed {seed} (training objects use {sorted(used)})")
+        for cat in args.category:
+            n = online.ensure_templates(store, cat, "panda", per_part=args.per_part, say=print)
+            print(f"{cat}: {n} templates")
+
+            def show(scene, cap, res):
+                if viewer is not None:
+                    online.show_trial(viewer, cap, res, hand=hand)
+
+            for i in range(args.trials):
+                r = online.run_trial(store, cat, i, dataset_seed=seed, task=args.task,
+                                     on_result=show)
+                results.append(r)
+                err = ("" if r.frame_error is None
+                       else f", part frame off {100 * r.frame_error:.1f} cm")
+                print(f"  {cat} #{i:<3} {r.outcome:<18} {r.message}"
+                      + (f" (part {r.part}, rank {r.rank}{err})" if r.part else ""))
+    summary = online.summarize_trials(results)
+    print(f"{'category':<13} {'trials':>6} {'success':>8} {'rate':>6} {'percept.':>8} "
+          f"{'matching':>8} {'no tmpl':>7} {'no feas.':>8} {'slipped':>7}")
+    for cat, row in summary.items():
+        print(f"{cat:<13} {row['trials']:>6} {row['success']:>8} {row['success_rate']:>6.0%} "
+              f"{row['perception']:>8} {row['matching']:>8} {row['no_templates']:>7} "
+              f"{row['no_feasible_grasp']:>8} {row['slipped']:>7}")
+    if args.json:
+        write_json(args.json, {"seed": seed, "summary": summary, "trials": [
+            {"category": r.category, "index": r.index, "outcome": r.outcome,
+             "message": r.message, "part": r.part, "rank": r.rank, "lift": r.lift,
+             "frame_error": r.frame_error, "seconds": r.seconds} for r in results]})
+    if viewer is not None:
+        print("serving the last trial; Ctrl-C to stop")
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+def add_parsers(sub: Subparsers) -> None:
+    """``demo`` and its optional action ``robot``."""
+    p = command(
+        sub, "demo", cmd_demo, help="run the whole offline pipeline on the generated data set",
+        description=(
+            "Generate the data set into the store if it is empty, segment every object and "
+            "label its parts with the category defaults, and plan grasps for every part."
+        ),
+    )
+    p.add_argument("--hand", default="panda", help="hand to plan with (default: panda)")
+    p.add_argument("--grasps", type=int, default=5, help="stable grasps per part (default 5)")
+    add_serve_options(p)
+    p.add_argument("--no-serve", action="store_true",
+                   help="run the offline steps only, do not start the servers")
+    dsub = p.add_subparsers(dest="demo_action", metavar="ACTION", required=False)
+    c = command(
+        dsub, "robot", cmd_demo_robot,
+        help="simulated robot: pick novel objects from a noisy depth cloud",
+        description=(
+            "The online phase in pybullet: a novel object of the category (generated with a "
+            "data-set seed no stored object has) is dropped on a table, a depth camera gives a "
+            "noisy partial cloud, perception and part matching find its parts, the templates "
+            "of the wanted parts are checked in order of T for Panda IK and collisions, and the "
+            "arm executes the first feasible one: pre-grasp, approach, close, 15 cm lift. A "
+            "trial succeeds if the object is still held 2 s after the lift. Builds the "
+            "category's templates first if the store has none."
+        ),
+    )
+    c.add_argument("--category", action="append", required=True, metavar="CATEGORY",
+                   help="category to test (repeatable)")
+    c.add_argument("--trials", type=int, default=20, help="novel objects per category (20)")
+    c.add_argument("--task", default=None, help="task that selects the parts (default: any)")
+    c.add_argument("--seed", type=int, default=None,
+                   help="data-set seed of the novel objects (default: one not in the store)")
+    c.add_argument("--per-part", type=int, default=30,
+                   help="template candidates per part if templates must be built (30)")
+    c.add_argument("--gui-port", type=int, default=None, metavar="P",
+                   help="show each trial in the browser (viser) on this port")
+    add_json_option(c, help="write every trial as JSON", metavar="FILE")

@@ -1,0 +1,129 @@
+"""The servers and their keys: ``serve``, ``ui``, ``keys create|list|revoke``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from server.commands.common import Subparsers, UsageError, command, group, open_store
+
+
+def add_serve_options(p: argparse.ArgumentParser) -> None:
+    """``--host``, ``--api-port``, ``--ui-port``: where ``serve`` (and ``demo``) listen."""
+    p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
+    p.add_argument("--api-port", type=int, default=8000, help="REST API port (default 8000)")
+    p.add_argument("--ui-port", type=int, default=8080, help="labelling UI port (default 8080)")
+
+
+def server_settings(args: argparse.Namespace):
+    """``server.settings.Settings`` from the serve options (the rest from the environment)."""
+    from server.settings import Settings
+
+    for flag, port in (("--api-port", args.api_port), ("--ui-port", args.ui_port)):
+        if not 0 <= port <= 65535:
+            raise UsageError(f"{flag} must be between 0 and 65535 (0 = any free port)")
+    overrides = {"host": args.host, "api_port": args.api_port, "ui_port": args.ui_port}
+    if args.home is not None:
+        overrides["home"] = Path(args.home)
+    return Settings(**overrides)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from server import serve
+
+    settings = server_settings(args)
+    logging.getLogger("server.serve").setLevel(logging.INFO)  # the addresses, always
+    serve.serve(settings)
+    return 0
+
+
+def cmd_ui(args: argparse.Namespace) -> int:
+    import threading
+
+    from annotator.app import start_annotator
+
+    with open_store(args) as store:  # creates the folder and the schema on first use
+        path = store.path
+    handle = start_annotator(path, host=args.host, port=args.port)
+    print(f"annotator UI at {handle.url} (store {path}); Ctrl-C stops it", flush=True)
+    try:
+        threading.Event().wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        handle.stop()
+    return 0
+
+
+def cmd_keys_create(args: argparse.Namespace) -> int:
+    from server import auth
+
+    with open_store(args) as store:
+        key_id, key = auth.create_key(store, args.role, label=args.label)
+    print(key)
+    print(f"key {key_id} ({args.role}) made; it is shown only now, store it safely. "
+          "Send it in the X-API-Key header.", file=sys.stderr)
+    return 0
+
+
+def cmd_keys_list(args: argparse.Namespace) -> int:
+    import datetime
+
+    with open_store(args) as store:
+        rows = store.list_api_keys()
+    if not rows:
+        print("no API keys (make one: partgrasp keys create --role robot)")
+        return 0
+    print(f"{'id':>4}  {'role':<6} {'created (UTC)':<19}  {'state':<8} label")
+    for r in rows:
+        when = datetime.datetime.fromtimestamp(r.created_at, datetime.UTC)
+        state = "revoked" if r.revoked else "active"
+        print(f"{r.id:>4}  {r.role:<6} {when:%Y-%m-%d %H:%M:%S}  {state:<8} {r.label}")
+    return 0
+
+
+def cmd_keys_revoke(args: argparse.Namespace) -> int:
+    with open_store(args) as store:
+        store.revoke_api_key(args.id)
+    print(f"revoked key {args.id}")
+    return 0
+
+
+def add_parsers(sub: Subparsers) -> None:
+    """``serve``, ``ui``, ``keys create|list|revoke``."""
+    p = command(
+        sub, "serve", cmd_serve, help="serve the REST API and the labelling UI",
+        description=(
+            "Start the REST API (uvicorn; docs at /docs) and the labelling UI (viser) in one "
+            "process, log their addresses, and stop cleanly on Ctrl-C. Settings also come from "
+            "PARTGRASP_* environment variables (see server/settings.py)."
+        ),
+    )
+    add_serve_options(p)
+
+    p = command(
+        sub, "ui", cmd_ui,
+        help="start the browser UI alone (tutors label parts, researchers inspect grasps)",
+        description=(
+            "Start the viser annotator UI over the store: label and correct parts, compare "
+            "instances of a category, inspect grasps, templates and transfer results, see the "
+            "evaluation figures and start or cancel jobs. If the port is busy the next free one "
+            "is used; the real address is printed."
+        ),
+    )
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 = any free)")
+
+    ksub = group(sub, "keys", help="API keys for the REST API (robot, tutor, admin)")
+    c = command(
+        ksub, "create", cmd_keys_create,
+        help="make a key and print it once (only its hash is stored)",
+        description="robot: read and transfer; tutor: also label and start jobs; "
+                    "admin: also keys and deletes.")
+    c.add_argument("--role", required=True, choices=("robot", "tutor", "admin"))
+    c.add_argument("--label", default="", help="a note on who uses the key")
+    command(ksub, "list", cmd_keys_list, help="the keys (ids, roles, labels; never the keys)")
+    c = command(ksub, "revoke", cmd_keys_revoke, help="revoke a key by id")
+    c.add_argument("id", type=int, metavar="ID")
