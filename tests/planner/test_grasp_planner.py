@@ -139,6 +139,20 @@ def test_barrett_wraps_three_fingers_around_the_handle(handle):
     assert any(g.fingers == 3 for g in res.grasps)
 
 
+def test_barrett_holds_a_thin_shaft_in_force_closure():
+    """A 7 mm screwdriver shaft: the three fingers must close around it, not past it.
+
+    With the grasp centre too close to the palm the distal links close on one
+    side of a thin shaft (no force closure in 20 candidates).
+    """
+    m = trimesh.creation.cylinder(radius=0.0035, height=0.12, sections=24)
+    sdf = np.full(len(m.faces), 0.007)
+    res = plan_grasps(m.vertices, m.faces, np.ones(len(m.faces), bool), sdf, "barrett_bh8",
+                      n_grasps=10, max_candidates=10, seed=3)
+    assert res.stats.grasps >= 5
+    assert all(g.force_closure and g.fingers >= 2 for g in res.grasps)
+
+
 def test_grasp_prohibited_part_is_refused(handle):
     m, sdf = handle
     with pytest.raises(GraspProhibitedError, match="grasp-prohibited"):
