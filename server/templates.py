@@ -21,7 +21,9 @@ transaction that marks the job done).
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+import math
+import numbers
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -95,6 +97,120 @@ def _stored_weights(store: Store, category: str | None):
         return store.get_weights(category)
     except NotFound:
         return None
+
+
+# -- job parameters -------------------------------------------------------------------------
+
+
+class ParamsError(ValueError, KeyError):
+    """Bad job parameters; the message names the parameter and the value given.
+
+    A ``ValueError`` (bad input, shown as one line). It is also a ``KeyError``
+    because an unknown category used to surface as one and callers catch that,
+    as numpy's ``AxisError`` is also an ``IndexError``.
+    """
+
+    __str__ = BaseException.__str__  # the message as it is, not quoted like a KeyError's
+
+
+MAX_COUNT = 10_000
+"""Upper limit of every count parameter (candidates, grasps, instances, evaluations)."""
+
+MAX_SEED = 2**63 - 1
+"""Largest seed: seeds are stored as SQLite integers (numpy wants them >= 0)."""
+
+Check = Callable[[str, Any], None]
+"""Checks parameter ``(name, value)``; raises :class:`ParamsError` naming both."""
+
+
+def _whole(lo: int, hi: int) -> Check:
+    """A whole number (not a bool) from ``lo`` to ``hi``."""
+
+    def check(key: str, value: Any) -> None:
+        if (isinstance(value, bool) or not isinstance(value, numbers.Integral)
+                or not lo <= value <= hi):
+            raise ParamsError(f"{key} must be a whole number from {lo} to {hi}, got {value!r}")
+
+    return check
+
+
+def _fraction(key: str, value: Any) -> None:
+    """A number in (0, 1]."""
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+            or not 0 < value <= 1):
+        raise ParamsError(f"{key} must be a number in (0, 1], got {value!r}")
+
+
+def _length(key: str, value: Any) -> None:
+    """A finite length > 0 in metres."""
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+            or not 0 < value < math.inf):
+        raise ParamsError(f"{key} must be a length > 0 in metres, got {value!r}")
+
+
+def _flag(key: str, value: Any) -> None:
+    """``True`` or ``False``."""
+    if not isinstance(value, bool):
+        raise ParamsError(f"{key} must be true or false, got {value!r}")
+
+
+def _name(key: str, value: Any) -> None:
+    """A non-empty string (a hand name; whether it is registered is checked on loading)."""
+    if not isinstance(value, str) or not value:
+        raise ParamsError(f"{key} must be a name, got {value!r}")
+
+
+def _labels(key: str, value: Any) -> None:
+    """One of :data:`LABELS`."""
+    if not isinstance(value, str) or value not in LABELS:
+        raise ParamsError(f"{key} must be one of {LABELS}, got {value!r}")
+
+
+def _category(*, all_ok: bool) -> Check:
+    """A known category name (or ``"all"`` when ``all_ok``)."""
+
+    def check(key: str, value: Any) -> None:
+        if not isinstance(value, str):
+            raise ParamsError(f"{key} must be a category name, got {value!r}")
+        if all_ok and value == "all":
+            return
+        try:
+            categories.get(value)
+        except KeyError as exc:
+            raise ParamsError(exc.args[0]) from None
+
+    return check
+
+
+_COMMON_CHECKS: dict[str, Check] = {"hand": _name, "seed": _whole(0, MAX_SEED),
+                                    "labels": _labels}
+
+_BUILD_CHECKS: dict[str, Check] = {
+    "category": _category(all_ok=False), **_COMMON_CHECKS,
+    "per_part": _whole(1, MAX_COUNT), "optimize": _flag,
+    "maxeval": _whole(1, MAX_COUNT), "bound": _length,
+}
+"""The parameters of ``templates_build`` and their checks."""
+
+
+def _checked(kind: str, params: Any, defaults: dict, checks: dict[str, Check]) -> dict:
+    """``params`` over ``defaults`` after checking every name and value against ``checks``.
+
+    Raises :class:`ParamsError` for a ``params`` that is not a mapping, an
+    unknown name (naming the known ones) or a bad value.
+    """
+    if not isinstance(params, Mapping):
+        raise ParamsError(f"{kind} params must be a mapping of names to values, "
+                          f"got {type(params).__name__}")
+    unknown = [key for key in params if key not in checks]
+    if unknown:
+        raise ParamsError(f"unknown {kind} parameter {unknown[0]!r} "
+                          f"(known: {', '.join(checks)})")
+    p = {**defaults, **params}
+    for key, check in checks.items():
+        if key in p:
+            check(key, p[key])
+    return p
 
 
 # -- units (run in worker processes; plain arguments, JSON-able results) ---------------------
@@ -182,18 +298,14 @@ class TemplatesBuild(_Kind):
 
     @staticmethod
     def check_params(params: dict) -> dict:
+        """``params`` with the defaults filled in; :class:`ParamsError` names a bad one."""
         from planner.templates import OPT
 
-        p = {"hand": "panda", "per_part": 10, "optimize": False, "seed": 0,
-             "labels": "ground-truth", "maxeval": OPT.maxeval, "bound": OPT.bound, **params}
-        if "category" not in p:
-            raise ValueError("templates_build needs a category")
-        categories.get(p["category"])
-        if not 1 <= int(p["per_part"]) <= 10_000:
-            raise ValueError("per_part must be between 1 and 10000")
-        if p["labels"] not in LABELS:
-            raise ValueError(f"labels must be one of {LABELS}")
-        return p
+        defaults = {"hand": "panda", "per_part": 10, "optimize": False, "seed": 0,
+                    "labels": "ground-truth", "maxeval": OPT.maxeval, "bound": OPT.bound}
+        if isinstance(params, Mapping) and "category" not in params:
+            raise ParamsError("templates_build needs a category")
+        return _checked("templates_build", params, defaults, _BUILD_CHECKS)
 
     def __init__(self, store: Store, params: dict, *, job_id: int | None = None) -> None:
         self.p = self.check_params(params)
@@ -338,6 +450,13 @@ class _PoolKind(_Kind):
 _POOL_DEFAULTS = {"hand": "panda", "seed": 0, "labels": "ground-truth", "grasps_per_instance": 2,
                   "top_fraction": 0.05, "opt_instances": 6, "maxeval": 16, "bound": 0.01,
                   "physics": False}
+_POOL_CHECKS: dict[str, Check] = {
+    "category": _category(all_ok=True), **_COMMON_CHECKS,
+    "grasps_per_instance": _whole(1, MAX_COUNT), "top_fraction": _fraction,
+    "opt_instances": _whole(1, MAX_COUNT), "maxeval": _whole(1, MAX_COUNT), "bound": _length,
+    "physics": _flag,
+}
+"""The parameters of ``evaluate`` and ``weights_fit`` and their checks."""
 
 
 class WeightsFit(_PoolKind):
@@ -354,12 +473,9 @@ class WeightsFit(_PoolKind):
 
     @staticmethod
     def check_params(params: dict) -> dict:
-        p = {**_POOL_DEFAULTS, "category": "all", **params}
-        if p["labels"] not in LABELS:
-            raise ValueError(f"labels must be one of {LABELS}")
-        if p["category"] != "all":
-            categories.get(p["category"])
-        return p
+        """``params`` with the defaults filled in; :class:`ParamsError` names a bad one."""
+        return _checked("weights_fit", params, {**_POOL_DEFAULTS, "category": "all"},
+                        _POOL_CHECKS)
 
     def __init__(self, store: Store, params: dict, *, job_id: int | None = None) -> None:
         self.p = self.check_params(params)
@@ -399,16 +515,10 @@ class Evaluate(_PoolKind):
 
     @staticmethod
     def check_params(params: dict) -> dict:
-        p = {**_POOL_DEFAULTS, **params}
-        if "category" not in p:
-            raise ValueError("evaluate needs a category (or 'all')")
-        if p["category"] != "all":
-            categories.get(p["category"])
-        if p["labels"] not in LABELS:
-            raise ValueError(f"labels must be one of {LABELS}")
-        if not 0 < float(p["top_fraction"]) <= 1:
-            raise ValueError("top_fraction must be in (0, 1]")
-        return p
+        """``params`` with the defaults filled in; :class:`ParamsError` names a bad one."""
+        if isinstance(params, Mapping) and "category" not in params:
+            raise ParamsError("evaluate needs a category (or 'all')")
+        return _checked("evaluate", params, _POOL_DEFAULTS, _POOL_CHECKS)
 
     def __init__(self, store: Store, params: dict, *, job_id: int | None = None) -> None:
         self.p = self.check_params(params)
