@@ -1,21 +1,30 @@
 """REST API latency: template queries and transfers with many concurrent clients on loopback.
 
-Starts the API with uvicorn in a child process on 127.0.0.1 (a fresh store in
-a temporary folder, filled with synthetic templates), then runs ``--clients``
-concurrent clients (asyncio, one keep-alive HTTP/1.1 connection each) against it.
+Starts the API as ``partgrasp serve`` does (uvicorn, one process) in a child
+process on 127.0.0.1 (a fresh store in a temporary folder, filled with
+synthetic templates), then runs ``--clients`` concurrent clients (one
+keep-alive HTTP/1.1 connection each, asyncio) in ``--procs`` load-generator
+processes of their own. Server and clients share this machine's cores.
 
 Two load models:
 
 - ``closed``: every client sends its next request as soon as the previous
   answer arrives (the server is saturated; latency ~ clients / throughput);
-- ``open``: every client sends one request every ``1 / --rate`` seconds (robots
-  asking at a fixed rate), so latency shows the service time under load.
+- ``open``: every client sends one request every ``1 / --rate`` seconds from
+  a random phase (robots asking at a fixed rate), so latency shows the
+  service time under load; this is the headline figure. A request is timed
+  from its *scheduled* send time, so a stall also counts against the requests
+  it delayed (no coordinated omission).
 
 Measured: ``GET /api/v1/templates`` (category + part + task + hand, 20 per
 page, on ``--templates`` stored templates), ``POST /api/v1/transfer`` with the
 object as fitted primitives, and (fewer requests, 4 clients) with the object
 as a mesh, which is segmented on every request. Prints p50 / p99 / max in ms
-and the throughput. The goal is template queries p99 < 20 ms at 50 clients.
+and the throughput, and beside them the server's own time per request (its
+``Server-Timing`` header), its CPU time per request and the load generator's
+own lag, so that a slow figure can be told apart as server work, waiting for
+a core, or a late client. The goal is template queries p99 < 20 ms at 50
+clients (open loop).
 
     python -m bench.api                       # defaults: 50 clients, 3000 queries
     python -m bench.api --clients 50 --requests 3000 --rate 2 --mesh-requests 8
@@ -77,15 +86,15 @@ def fill_store(home: Path, n_templates: int, seed: int = 0) -> str:
 
 
 def start_server(home: Path, port: int) -> subprocess.Popen:
-    """uvicorn with the app factory in a child process; returns once /health answers."""
+    """The API as ``partgrasp serve`` runs it (``server.serve.serve``, without the UI) in a
+    child process, with the Server-Timing header on; returns once /health answers."""
     import httpx
 
-    env = {**os.environ, "PARTGRASP_HOME": str(home), "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PARTGRASP_HOME": str(home), "PYTHONPATH": str(ROOT),
+           "PARTGRASP_API_PORT": str(port), "PARTGRASP_SERVER_TIMING": "true"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "--factory", "server.app:create_app", "--host",
-         "127.0.0.1", "--port", str(port), "--log-level", "warning", "--no-access-log",
-         "--timeout-keep-alive", "60", "--backlog", "4096"],
-        env=env, cwd=str(ROOT))
+        [sys.executable, "-c", "from server.serve import serve; from server.settings import "
+         "Settings; serve(Settings(), ui=False)"], env=env, cwd=str(ROOT))
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         try:
@@ -109,7 +118,9 @@ class _Connection:
         self.host, self.port, self.key = host, port, key
         self.reader = self.writer = None
 
-    async def request(self, method: str, path: str, body: bytes = b"") -> tuple[int, bytes]:
+    async def request(self, method: str, path: str,
+                      body: bytes = b"") -> tuple[int, bytes, float]:
+        """``(status, body, server ms)``; server ms is the Server-Timing ``app;dur`` or NaN."""
         if self.writer is None:
             self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
         head = (f"{method} {path} HTTP/1.1\r\nHost: {self.host}:{self.port}\r\n"
@@ -118,60 +129,161 @@ class _Connection:
             head += "Content-Type: application/json\r\n"
         self.writer.write(head.encode() + b"\r\n" + body)
         status_line = await self.reader.readline()
-        length = 0
+        length, server_ms = 0, float("nan")
         while (line := await self.reader.readline()) not in (b"\r\n", b""):
             name, _, value = line.decode().partition(":")
-            if name.lower() == "content-length":
+            name = name.lower()
+            if name == "content-length":
                 length = int(value)
+            elif name == "server-timing" and "dur=" in value:
+                server_ms = float(value.split("dur=")[1].split(";")[0].split(",")[0])
         data = await self.reader.readexactly(length)
-        return int(status_line.split()[1]), data
+        return int(status_line.split()[1]), data, server_ms
 
     def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
 
 
-async def run_load(host: str, port: int, key: str, request: tuple[str, str, bytes], *,
-                   clients: int, requests: int, rate: float | None) -> tuple[np.ndarray, float]:
-    """Latencies (s) of ``requests`` requests from ``clients`` connections, and the wall time.
+async def _client_loops(host: str, port: int, key: str, request: tuple[str, str, bytes],
+                        schedules: list[np.ndarray | int], start_at, ready) -> np.ndarray:
+    """Run one connection per schedule; (n, 5) rows: scheduled, sent, done (s), server ms, lag.
 
-    ``request`` is ``(method, path with query, body)``. ``rate`` None is the
-    closed loop; else each client starts a request every ``1/rate`` s.
+    A schedule is an array of send times (s after the start; open loop) or a
+    request count (closed loop: each request is scheduled when the previous
+    answer arrives). ``ready()`` is called once every connection has answered
+    one warm-up request; ``start_at()`` then returns the common start
+    (``time.monotonic``, shared by all processes). ``lag`` (s) is how late a
+    request was sent after it was due and its connection was free: the load
+    generator's own delay.
     """
-    latencies: list[float] = []
-    counter = iter(range(requests))
-    conns = [_Connection(host, port, key) for _ in range(clients)]
+    conns = [_Connection(host, port, key) for _ in schedules]
+    rows: list[tuple[float, float, float, float, float]] = []
 
-    async def client_loop(conn: _Connection, k: int) -> None:
-        next_at = time.perf_counter() + (k / clients / rate if rate else 0.0)
-        for i in counter:
-            if rate:
-                delay = next_at - time.perf_counter()
+    async def loop(conn: _Connection, schedule, t_start: float) -> None:
+        closed = not isinstance(schedule, np.ndarray)
+        times = range(int(schedule)) if closed else (t_start + schedule).tolist()
+        t_free = t_start
+        for t_sched in times:
+            if closed:
+                t_sched = time.monotonic()
+            else:
+                delay = t_sched - time.monotonic()
                 if delay > 0:
                     await asyncio.sleep(delay)
-                next_at += 1.0 / rate
-            t0 = time.perf_counter()
-            status, data = await conn.request(*request)
-            latencies.append(time.perf_counter() - t0)
+            t_sent = time.monotonic()
+            status, data, server_ms = await conn.request(*request)
+            t_done = time.monotonic()
+            rows.append((t_sched, t_sent, t_done, server_ms, t_sent - max(t_sched, t_free)))
+            t_free = t_done
             if status != 200:
-                raise RuntimeError(f"request {i}: {status} {data[:200]!r}")
+                raise RuntimeError(f"{status} {data[:200]!r}")
 
     try:
         await asyncio.gather(*(c.request(*request) for c in conns))  # connect and warm up
-        t0 = time.perf_counter()
-        await asyncio.gather(*(client_loop(c, k) for k, c in enumerate(conns)))
-        wall = time.perf_counter() - t0
+        ready()
+        t_start = await asyncio.get_running_loop().run_in_executor(None, start_at)
+        await asyncio.gather(*(loop(c, s, t_start) for c, s in zip(conns, schedules,
+                                                                     strict=True)))
     finally:
         for c in conns:
             c.close()
-    return np.array(latencies), wall
+    return np.array(rows, dtype=np.float64).reshape(-1, 5)
 
 
-def _report(name: str, lat: np.ndarray, wall: float, clients: int, mode: str) -> None:
-    ms = lat * 1e3
-    print(f"{name:<28} {mode:<14} {clients:>3} clients {len(ms):>5} req  "
-          f"p50 {np.percentile(ms, 50):7.2f} ms  p99 {np.percentile(ms, 99):7.2f} ms  "
-          f"max {ms.max():7.2f} ms  {len(ms) / wall:7.1f} req/s")
+def _worker(host: str, port: int, key: str, request, schedules, conn) -> None:
+    """A load-generator process: its share of the clients, results sent back through ``conn``."""
+    import gc
+
+    gc.disable()  # a short-lived process: no collector pauses in the measured clock
+    try:
+        rows = asyncio.run(_client_loops(host, port, key, request, schedules,
+                                         start_at=conn.recv, ready=lambda: conn.send("ready")))
+        conn.send(rows)
+    except BaseException as exc:  # noqa: BLE001 - reported by the parent
+        conn.send(exc)
+        raise
+
+
+def run_load(host: str, port: int, key: str, request: tuple[str, str, bytes], *, clients: int,
+             requests: int, rate: float | None, procs: int = 2,
+             seed: int = 0) -> tuple[np.ndarray, float]:
+    """Run ``requests`` requests from ``clients`` connections in ``procs`` processes.
+
+    ``request`` is ``(method, path with query, body)``. ``rate`` None is the
+    closed loop; else each client sends one request every ``1/rate`` s from a
+    random phase in ``[0, 1/rate)`` (seeded), and a request is timed from its
+    scheduled send time, so a late answer also delays (and counts against) the
+    client's next request (no coordinated omission). Returns the (n, 5) rows
+    of :func:`_client_loops` (times in s, ``time.monotonic``) and
+    the wall time from the start to the last answer.
+    """
+    import multiprocessing as mp
+
+    counts = np.full(clients, requests // clients)
+    counts[: requests % clients] += 1
+    if rate:
+        phases = np.random.default_rng(seed).random(clients) / rate
+        schedules = [phase + np.arange(n) / rate for phase, n in zip(phases, counts, strict=True)]
+    else:
+        schedules = [int(n) for n in counts]
+    procs = max(1, min(procs, clients))
+    ctx = mp.get_context("spawn")  # a fresh interpreter: nothing of the bench's own heap
+    pipes, workers = [], []
+    for share in np.array_split(np.arange(clients), procs):
+        parent, child = ctx.Pipe()
+        w = ctx.Process(target=_worker, daemon=True, args=(
+            host, port, key, request, [schedules[i] for i in share], child))
+        w.start()
+        pipes.append(parent)
+        workers.append(w)
+    try:
+        for p in pipes:
+            if (msg := p.recv()) != "ready":
+                raise RuntimeError(f"load generator failed: {msg!r}")
+        t_start = time.monotonic() + 0.2
+        for p in pipes:
+            p.send(t_start)
+        results = [p.recv() for p in pipes]
+    finally:
+        for w in workers:
+            w.join(timeout=60)
+            if w.is_alive():
+                w.kill()
+    for r in results:
+        if isinstance(r, BaseException):
+            raise RuntimeError("load generator failed") from r
+    rows = np.concatenate(results)
+    return rows, float(rows[:, 2].max() - t_start)
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time (s) of process ``pid`` so far (Linux ``/proc``; NaN elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _report(name: str, rows: np.ndarray, wall: float, clients: int, mode: str,
+            server_cpu_s: float) -> None:
+    """One line: client latency from the scheduled send, the server's own time, the lags.
+
+    ``gen lag`` is how late the load generator sent a request after it was due
+    and its connection was free (its own distortion; should be ~0);
+    ``server cpu`` the server process's CPU time per request.
+    """
+    sched, sent, done, server_ms, lag = rows.T
+    lat = (done - sched) * 1e3
+    gen_lag = lag * 1e3
+    pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
+    print(f"{name:<26} {mode:<11} {clients:>3} cl {len(lat):>5} req "
+          f"p50 {pct(lat, 50):7.2f} p99 {pct(lat, 99):7.2f} max {lat.max():7.2f} ms | "
+          f"server p50 {pct(server_ms, 50):5.2f} p99 {pct(server_ms, 99):6.2f} "
+          f"max {np.nanmax(server_ms):6.2f} ms | gen lag p99 {pct(gen_lag, 99):5.2f} ms | "
+          f"{len(lat) / wall:6.1f} req/s, server cpu {server_cpu_s / len(lat) * 1e3:5.2f} ms/req "
+          f"| load {os.getloadavg()[0]:.2f}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -183,6 +295,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--templates", type=int, default=10_000, help="templates in the store")
     p.add_argument("--mesh-requests", type=int, default=8,
                    help="mesh transfers (segmented per request); 0 skips them")
+    p.add_argument("--procs", type=int, default=2, help="load-generator processes")
+    p.add_argument("--only", choices=("templates", "transfer"), default=None,
+                   help="measure one endpoint only")
+    p.add_argument("--modes", default="sequential,closed,open",
+                   help="comma-separated load models to run (sequential, closed, open)")
     args = p.parse_args(argv)
 
     from planner import dataset
@@ -215,22 +332,33 @@ def main(argv: list[str] | None = None) -> int:
             "data_base64": base64.b64encode(mesh_to_ply_bytes(obj.vertices, obj.faces)).decode()}}
         mesh_transfer = ("POST", "/api/v1/transfer", json.dumps(mesh_body).encode())
 
+        def measure(name, request, *, clients, requests, rate, mode, procs=args.procs):
+            cpu0 = _cpu_s(proc.pid)
+            rows, wall = run_load("127.0.0.1", port, key, request, clients=clients,
+                                  requests=requests, rate=rate, procs=procs)
+            _report(name, rows, wall, clients, mode, _cpu_s(proc.pid) - cpu0)
+
+        modes = {m.strip() for m in args.modes.split(",")}
+        endpoints = [("GET /templates", templates), ("POST /transfer primitives", transfer)]
+        if args.only is not None:
+            endpoints = endpoints[:1] if args.only == "templates" else endpoints[1:]
         try:
             print(f"{args.templates} templates in the store; server: uvicorn, 1 process, "
-                  f"loopback; {os.cpu_count()} cores shared with the clients")
-            for name, fn, n in (("GET /templates", templates, args.requests),
-                                ("POST /transfer primitives", transfer, args.requests)):
+                  f"loopback; load generator: {args.procs} processes; {os.cpu_count()} cores "
+                  f"shared by server and clients; load {os.getloadavg()[0]:.2f}")
+            print("latency from the scheduled send to the answer (ms); server = its "
+                  "Server-Timing app;dur; gen lag = the load generator's own delay")
+            for name, request in endpoints:
                 for clients, rate, mode in (
-                        (1, None, "sequential"), (args.clients, None, "closed loop"),
+                        (1, None, "sequential"), (args.clients, None, "closed"),
                         (args.clients, args.rate, f"open {args.rate:g}/s")):
-                    lat, wall = asyncio.run(run_load(
-                        "127.0.0.1", port, key, fn, clients=clients,
-                        requests=n if clients > 1 else min(n, 300), rate=rate))
-                    _report(name, lat, wall, clients, mode)
-            if args.mesh_requests:
-                lat, wall = asyncio.run(run_load("127.0.0.1", port, key, mesh_transfer, clients=4,
-                                                 requests=args.mesh_requests, rate=None))
-                _report(f"POST /transfer mesh {len(obj.faces)}f", lat, wall, 4, "closed loop")
+                    if mode.split()[0] not in modes:
+                        continue
+                    measure(name, request, clients=clients, rate=rate, mode=mode,
+                            requests=args.requests if clients > 1 else min(args.requests, 300))
+            if args.mesh_requests and args.only != "templates":
+                measure(f"POST /transfer mesh {len(obj.faces)}f", mesh_transfer, clients=4,
+                        requests=args.mesh_requests, rate=None, mode="closed")
         finally:
             proc.terminate()
             proc.wait(timeout=30)

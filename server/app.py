@@ -22,6 +22,7 @@ import json
 import logging
 import math
 import threading
+import time
 from contextlib import asynccontextmanager
 from pathlib import Path
 
@@ -126,6 +127,36 @@ class BodyLimit:
         await self.app(scope, replay, send)
 
 
+class ServerTiming:
+    """ASGI middleware: a ``Server-Timing: app;dur=<ms>`` header on every HTTP response.
+
+    ``dur`` is the time (ms, ``time.perf_counter``) from the request reaching
+    the app to the app sending its response head, i.e. the handler's own
+    duration (routing, auth, store queries, encoding), without the time the
+    request waited in the event loop or on the network. Compared with the
+    latency a client observes, it tells stalls of the server apart from
+    queueing (``Settings.server_timing`` switches it on).
+    """
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        t0 = time.perf_counter()
+
+        async def timed_send(message) -> None:
+            if message["type"] == "http.response.start":
+                dur_ms = (time.perf_counter() - t0) * 1e3
+                message = {**message, "headers": [
+                    *message.get("headers", ()), (b"server-timing", b"app;dur=%.3f" % dur_ms)]}
+            await send(message)
+
+        await self.app(scope, receive, timed_send)
+
+
 def _too_large(limit: int) -> dict:
     return {"detail": f"request body larger than {limit} bytes (PARTGRASP_MAX_UPLOAD_BYTES)"}
 
@@ -186,6 +217,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = holder
     app.state.ui_url = None  # set by server.serve when the labelling UI runs
     app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes)
+    if settings.server_timing:
+        app.add_middleware(ServerTiming)  # outermost of ours: BodyLimit's refusals count too
 
     def handler(status: int):
         async def handle(request: Request, exc: Exception) -> JSONResponse:

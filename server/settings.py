@@ -20,6 +20,8 @@ variable                       meaning                            default
                                ``/reports/``
 ``PARTGRASP_AUTH``             require API keys (``false`` only   ``true``
                                for local experiments)
+``PARTGRASP_SERVER_TIMING``    add a ``Server-Timing`` header     ``false``
+                               (the app's own time per request)
 =============================  =================================  ==========================
 """
 
@@ -55,6 +57,11 @@ class Settings(BaseSettings):
         default=None, description="folder served at /reports/ (None: <home>/reports)"
     )
     auth: bool = Field(default=True, description="require API keys (X-API-Key header)")
+    server_timing: bool = Field(
+        default=False,
+        description="answer every request with a Server-Timing header (app;dur=<ms>): the "
+        "time from the request reaching the app to its response head (bench/api.py reads it)",
+    )
 
     def resolved_home(self) -> Path:
         """The data folder: ``home`` if set, else the store's default (``$PARTGRASP_HOME``)."""
