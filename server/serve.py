@@ -22,13 +22,42 @@ log = logging.getLogger(__name__)
 STARTUP_TIMEOUT_S = 20.0
 
 
-def _uvicorn_server(app, host: str, port: int, on_ready=None):
-    """A ``uvicorn.Server`` for ``app`` that reports the port it bound once started."""
+HOT_MODULES = ("planner.geometry",)
+"""Modules the template route imports on first use, loaded before the heap is frozen."""
+
+
+def freeze_heap() -> None:
+    """Collect once, then keep everything alive now out of the cyclic collector (``gc.freeze``).
+
+    After startup the heap holds ~100k long-lived objects (FastAPI, pydantic,
+    numpy, the planner); a full (generation 2) collection walks all of them,
+    which measured 80-90 ms of CPU time, a stall that came every ~1000
+    template queries and delayed every request queued behind it. Frozen, they
+    are never walked again; garbage made by requests is collected as before.
+    Only for a process that serves (it holds on to whatever is alive now).
+    """
+    import gc
+    import importlib
+
+    for name in HOT_MODULES:
+        importlib.import_module(name)
+    gc.collect()
+    gc.freeze()
+    log.debug("%d objects frozen out of the cyclic collector", gc.get_freeze_count())
+
+
+def _uvicorn_server(app, host: str, port: int, on_ready=None, *, freeze: bool = False):
+    """A ``uvicorn.Server`` for ``app`` that reports the port it bound once started.
+
+    ``freeze`` calls :func:`freeze_heap` once the server is up (the process is a server).
+    """
     import uvicorn
 
     class Server(uvicorn.Server):
         async def startup(self, sockets=None) -> None:
             await super().startup(sockets=sockets)
+            if self.started and freeze:
+                freeze_heap()
             if self.started and on_ready is not None:
                 on_ready(bound_port(self))
 
@@ -77,7 +106,7 @@ def serve(settings: Settings, *, ui: bool = True) -> None:
         log.info("REST API on %sapi/v1 (docs %sdocs, landing page %s); Ctrl-C stops",
                     url, url, url)
 
-    server = _uvicorn_server(app, settings.host, settings.api_port, ready)
+    server = _uvicorn_server(app, settings.host, settings.api_port, ready, freeze=True)
     try:
         server.run()
     except KeyboardInterrupt:  # uvicorn re-raises Ctrl-C after its graceful shutdown
