@@ -190,6 +190,7 @@ def compute_sdf(
     sdf_raw : (F,) float64
       Outlier-filtered mean ray length per face, metres; NaN where no ray gave a
       value (degenerate face, all rays escaped or hit the surface from outside).
+      Ray lengths are Embree's float32 hit distances (relative error ~1e-7).
     """
     v, f = check_mesh(vertices, faces)
     cone_angle = float(np.clip(cone_angle, 0.0, math.pi))
@@ -220,35 +221,38 @@ def compute_sdf(
     scale = 100.0 / max(diag, 1e-300)
     scene = _embree_scene((v - lo) * scale, f)
     offset = tol.ray_offset * diag
+    coef32 = coef.astype(np.float32)
+    ng_norm = (dbl_area * scale * scale).astype(np.float32)  # |Ng| Embree reports per face
 
     def run(chunk: np.ndarray) -> np.ndarray:
         inward = -out_normal[chunk]
         b1, b2 = plane_basis(inward)
-        basis = np.stack([inward, b1, b2], axis=1)  # (n, 3, 3)
-        d = np.matmul(coef[None], basis)  # (n, R, 3) unit directions
-        c = centroid[chunk]
-        o = ((c - lo) * scale)[:, None, :] + (offset * scale) * d
-        d = d.reshape(-1, 3)
-        hit = np.asarray(
-            scene.run(o.reshape(-1, 3).astype(np.float32), d.astype(np.float32)), dtype=np.int64
-        )
-        src = np.repeat(chunk, rays)
-        gi = np.flatnonzero((hit >= 0) & (hit != src))
-        hf = hit[gi]
-        nh = out_normal[hf]
-        dg = d[gi]
-        cos = np.einsum("ij,ij->i", nh, dg)
-        # exact float64 distance from the true centroid to the hit face's plane
-        t = np.einsum("ij,ij->i", nh, tri[hf, 0] - centroid[src[gi]]) / np.where(cos == 0, 1.0, cos)
-        dist = np.full(len(hit), np.nan)
+        # (n, R, 3) unit directions, built in float32 (Embree's precision)
+        d = inward.astype(np.float32)[:, None, :] * coef32[None, :, 0, None]
+        d += b1.astype(np.float32)[:, None, :] * coef32[None, :, 1, None]
+        d += b2.astype(np.float32)[:, None, :] * coef32[None, :, 2, None]
+        o = ((centroid[chunk] - lo) * scale).astype(np.float32)[:, None, :] + np.float32(
+            offset * scale
+        ) * d
+        r = scene.run(o.reshape(-1, 3), d.reshape(-1, 3), output=1)
+        hit = r["primID"].reshape(len(chunk), rays)
+        ng = r["Ng"].reshape(len(chunk), rays, 3)  # hit face's geometric normal, not unit
         # CGAL keeps a ray only if it leaves through the front of the hit face
-        acc = cos > tol.grazing
-        dist[gi[acc]] = t[acc]
-        return robust_mean(dist.reshape(len(chunk), rays), samples[:, 2], mad_factor=tol.mad_factor)
+        # (acute angle with its outward normal), never the face it starts from
+        hit_ok = (hit >= 0) & (hit != chunk[:, None])
+        front = np.einsum("nrc,nrc->nr", ng, d) > tol.grazing * ng_norm[np.where(hit_ok, hit, 0)]
+        acc = front & hit_ok
+        length = r["tfar"].reshape(len(chunk), rays).astype(np.float64) / scale + offset
+        dist = np.where(acc, length, np.nan)
+        return robust_mean(dist, samples[:, 2], mad_factor=tol.mad_factor)
 
-    per_chunk = max(1, tol.batch_rays // rays)
-    chunks = [ok_idx[i : i + per_chunk] for i in range(0, len(ok_idx), per_chunk)]
     n_workers = workers if workers is not None else min(2, os.cpu_count() or 1)
+    n_workers = max(1, n_workers)
+    # at least one chunk per batch_rays rays, their count a multiple of the
+    # workers so that the threads finish together
+    n_chunks = -(-len(ok_idx) * rays // tol.batch_rays)
+    n_chunks = min(len(ok_idx), -(-n_chunks // n_workers) * n_workers)
+    chunks = np.array_split(ok_idx, n_chunks)
     if n_workers > 1 and len(chunks) > 1:
         from concurrent.futures import ThreadPoolExecutor
 
@@ -289,6 +293,26 @@ def _median_sorted(s: np.ndarray, n: np.ndarray) -> np.ndarray:
     return np.where(n % 2 == 1, upper, 0.5 * (upper + lower))
 
 
+def _row_median(d: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Median of the non-NaN entries of each row of ``d`` (``n`` of them, ``n >= 1``).
+
+    Full rows (no NaN, the usual case on closed meshes) use a partition, the
+    others a sort (NaN sort last).
+    """
+    r = d.shape[1]
+    out = np.empty(len(d))
+    full = n == r
+    if np.any(full):
+        h = r // 2
+        kth = [h] if r % 2 else [h - 1, h]
+        p = np.partition(d[full], kth, axis=1)
+        out[full] = p[:, h] if r % 2 else 0.5 * (p[:, h - 1] + p[:, h])
+    part = ~full
+    if np.any(part):
+        out[part] = _median_sorted(np.sort(d[part], axis=1), n[part])
+    return out
+
+
 def robust_mean(dist: np.ndarray, weights: np.ndarray, *, mad_factor: float = 1.5) -> np.ndarray:
     """Per-row weighted mean of ray lengths after median-absolute-deviation outlier rejection.
 
@@ -309,21 +333,24 @@ def robust_mean(dist: np.ndarray, weights: np.ndarray, *, mad_factor: float = 1.
       NaN for rows without any length.
     """
     dist = np.asarray(dist, dtype=np.float64)
-    n = np.count_nonzero(~np.isnan(dist), axis=1)
+    n = dist.shape[1] - np.count_nonzero(np.isnan(dist), axis=1)
     out = np.full(len(dist), np.nan)
     has = n > 0
     if not np.any(has):
         return out
-    d = dist[has]
-    nh = n[has]
-    med = _median_sorted(np.sort(d, axis=1), nh)
+    all_have = bool(np.all(has))
+    d = dist if all_have else dist[has]
+    nh = n if all_have else n[has]
+    med = _row_median(d, nh)
     dev = np.abs(d - med[:, None])
-    mad = _median_sorted(np.sort(dev, axis=1), nh)
+    mad = _row_median(dev, nh)
     keep = dev <= mad_factor * mad[:, None]  # NaN compares False
-    w = np.where(keep, weights[None, :], 0.0)
-    total = np.sum(np.where(keep, d * weights[None, :], 0.0), axis=1)
+    w = np.where(keep, np.asarray(weights, dtype=np.float64)[None, :], 0.0)
+    total = np.einsum("ij,ij->i", np.where(keep, d, 0.0), w)
     wsum = w.sum(axis=1)
     val = np.where(total == 0.0, med, total / np.where(wsum == 0.0, 1.0, wsum))
+    if all_have:
+        return val
     out[has] = val
     return out
 
@@ -432,7 +459,13 @@ def ring_neighbourhoods(n: int, adjacency: np.ndarray, window: int):
     """All face pairs within ``window`` edge rings, with their ring distance.
 
     Breadth-first over edge neighbours, as CGAL's ``Neighbor_selector_by_edge``,
-    done for all faces at once with sparse boolean matrix products.
+    done for all faces at once with sparse matrix products: entry ``(i, j)`` of
+    ``(I + eps A)^window`` (``A`` the face graph) is ``sum_m C(window, m)
+    eps^m (A^m)_ij``, whose leading term is ``eps^d`` times a walk count for the
+    ring distance ``d``; walks of length ``m`` number at most ``degree^m`` (3 for
+    :func:`face_adjacency`), so with ``eps`` small enough ``d`` is
+    ``-log(entry) / -log(eps)`` rounded up after a shift smaller than the margin.
+    Windows too large for float64 fall back to one boolean product per ring.
 
     Returns
     -------
@@ -445,6 +478,35 @@ def ring_neighbourhoods(n: int, adjacency: np.ndarray, window: int):
     import scipy.sparse as sp
 
     a = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
+    degree = int(np.bincount(a.ravel(), minlength=n).max()) if len(a) else 1
+    # C(window, m) * degree^m bounds an entry's factor over eps^d
+    spread = max(math.comb(window, m) * float(degree) ** m for m in range(window + 1))
+    digits = math.ceil(math.log10(spread)) + 2
+    if window * digits > 280:  # eps^window would underflow: one product per ring
+        return _ring_neighbourhoods_by_level(n, a, window)
+    eps = 10.0**-digits
+    step = sp.csr_matrix(
+        (
+            np.r_[np.full(2 * len(a), eps), np.ones(n)],
+            (np.r_[a[:, 0], a[:, 1], np.arange(n)], np.r_[a[:, 1], a[:, 0], np.arange(n)]),
+        ),
+        shape=(n, n),
+    )
+    step.sum_duplicates()
+    power = sp.identity(n, dtype=np.float64, format="csr")
+    for _ in range(window):
+        power = power @ step
+    power = power.tocoo()
+    # an entry lies in [eps^d, 10^(digits - 2) eps^d], so -log10(entry) / digits lies
+    # in (d - 1 + 2 / digits, d]: shift by half that margin and round up
+    ring = np.ceil(-np.log10(power.data) / digits - 1.0 / digits).astype(np.int64)
+    return power.row.astype(np.int64), power.col.astype(np.int64), ring
+
+
+def _ring_neighbourhoods_by_level(n: int, a: np.ndarray, window: int):
+    """:func:`ring_neighbourhoods` with one boolean product and sum per ring (any window)."""
+    import scipy.sparse as sp
+
     step = sp.csr_matrix(
         (
             np.ones(2 * len(a) + n, dtype=np.float32),
@@ -500,16 +562,20 @@ def bilateral_smooth(
     if window is None:
         window = window_size(n)
     rows, cols, ring = ring_neighbourhoods(n, adjacency, window)
-    diff = v[cols] - v[rows]
+    vc = v[cols]
+    diff = vc - v[rows]
+    sq = diff * diff
     cnt = np.bincount(rows, minlength=n)
-    dev = np.sqrt(np.bincount(rows, diff * diff, minlength=n) / cnt)
+    dev = np.sqrt(np.bincount(rows, sq, minlength=n) / cnt)
     sigma_r = 1.5 * dev
-    safe = np.where(dev > 0, sigma_r, 1.0)
+    # -1 / (2 sigma_r^2) per face; faces with a uniform window keep their value
+    gain = np.where(dev > 0, -0.5 / np.where(dev > 0, sigma_r, 1.0) ** 2, 0.0)
     sigma_s = window / 2.0
-    w = np.exp(-0.5 * (ring / sigma_s) ** 2 - 0.5 * (diff / safe[rows]) ** 2)
+    spatial = np.exp(-0.5 * (np.arange(window + 1) / sigma_s) ** 2)  # per ring distance
+    w = np.exp(sq * gain[rows]) * spatial[ring]
     if weights is not None:
         w = w * np.asarray(weights, dtype=np.float64)[cols]
-    num = np.bincount(rows, w * v[cols], minlength=n)
+    num = np.bincount(rows, w * vc, minlength=n)
     den = np.bincount(rows, w, minlength=n)
     return np.where(dev > 0, num / np.where(den > 0, den, 1.0), v)
 

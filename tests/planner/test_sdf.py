@@ -107,17 +107,30 @@ def test_bilateral_window_and_constant_values():
     np.testing.assert_allclose(out, 0.5)
 
 
-def test_ring_neighbourhoods_match_breadth_first_search():
+@pytest.mark.parametrize("window", [3, 8, 40])  # 40: past float64, one product per ring
+def test_ring_neighbourhoods_match_breadth_first_search(window):
     import networkx as nx
 
     m = _cylinder(sections=12)
     adj = sdf.face_adjacency(m.faces)
-    rows, cols, ring = sdf.ring_neighbourhoods(len(m.faces), adj, 3)
+    rows, cols, ring = sdf.ring_neighbourhoods(len(m.faces), adj, window)
     g = nx.Graph()
     g.add_nodes_from(range(len(m.faces)))
     g.add_edges_from(adj.tolist())
     for src in (0, 5, 17):
-        want = nx.single_source_shortest_path_length(g, src, cutoff=3)
+        want = nx.single_source_shortest_path_length(g, src, cutoff=window)
+        got = dict(zip(cols[rows == src].tolist(), ring[rows == src].tolist(), strict=True))
+        assert got == want
+
+
+def test_ring_neighbourhoods_on_a_graph_of_high_degree():
+    import networkx as nx
+
+    g = nx.random_regular_graph(7, 60, seed=3)
+    adj = np.sort(np.array(g.edges), axis=1)
+    rows, cols, ring = sdf.ring_neighbourhoods(60, adj, 4)
+    for src in (0, 31):
+        want = nx.single_source_shortest_path_length(g, src, cutoff=4)
         got = dict(zip(cols[rows == src].tolist(), ring[rows == src].tolist(), strict=True))
         assert got == want
 
