@@ -201,6 +201,19 @@ class Store:
         with self._lock:
             return migrate.user_version(self._conn)
 
+    def data_version(self) -> tuple[int, int]:
+        """A value that changes whenever the stored data may have changed; compare with ``==``.
+
+        ``(rows this store changed, PRAGMA data_version)``: the first is the
+        connection's ``total_changes`` (this store's own writes, from any
+        thread), the second changes when another connection commits (another
+        ``Store`` on the file, another process). Reads no table (microseconds),
+        so a cache of answers computed from the data can check it per request.
+        """
+        with self._lock:
+            pragma = self._conn.execute("PRAGMA data_version").fetchone()[0]
+            return int(self._conn.total_changes), int(pragma)
+
     @property
     def journal_mode(self) -> str:
         """SQLite journal mode of the open database (``"wal"``)."""

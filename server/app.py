@@ -190,6 +190,7 @@ def _message(exc: BaseException) -> str:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The PartGrasp REST application for ``settings`` (default: from the environment)."""
     from server.api import api_router
+    from server.api.templates import PageCache
 
     settings = settings if settings is not None else Settings()
     holder = _StoreHolder(settings)
@@ -216,6 +217,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.store = holder
     app.state.ui_url = None  # set by server.serve when the labelling UI runs
+    app.state.template_pages = PageCache()
     app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes)
     if settings.server_timing:
         app.add_middleware(ServerTiming)  # outermost of ours: BodyLimit's refusals count too

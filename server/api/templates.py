@@ -8,14 +8,21 @@ The rules (from the category's stored vocabulary):
 
 ``task`` also keeps only templates whose task list names it (the tutors'
 labels of which parts serve which task).
+
+Robots ask the same few questions over and over, so the answers (JSON bytes)
+are kept in a :class:`PageCache` for as long as the store's data is unchanged
+(``Store.data_version``: any write, by this server or another process, starts
+a new cache).
 """
 
 from __future__ import annotations
 
 import heapq
+import threading
+from collections import OrderedDict
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Depends, Query, Request, Response
 
 from db import NotFound
 from server.api.deps import AUTH_RESPONSES, Robot, StoreDep
@@ -25,6 +32,51 @@ router = APIRouter(prefix="/templates", tags=["templates"], responses=AUTH_RESPO
 
 HANDOVER_TASK = "handover"
 RECEIVER_LABEL = "handle"
+CACHED_PAGES = 256
+"""Template pages kept per data version (a page of 20 is ~10 kB of JSON)."""
+
+
+class PageCache:
+    """Answers (bytes) by query, valid while ``Store.data_version()`` stays the same.
+
+    ``get`` and ``put`` take the version read *before* the answer was
+    computed: a write committed meanwhile makes a new version, so an answer
+    is never kept under a version newer than the data it was built from. The
+    least recently used answer goes first beyond ``maxsize``. Thread-safe.
+    """
+
+    def __init__(self, maxsize: int = CACHED_PAGES) -> None:
+        self.maxsize = int(maxsize)
+        self._version: object = None
+        self._pages: OrderedDict[tuple, bytes] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, version: object, key: tuple) -> bytes | None:
+        """The answer to ``key`` at ``version``, or None (a new version empties the cache)."""
+        with self._lock:
+            if version != self._version:
+                self._version = version
+                self._pages.clear()
+                return None
+            body = self._pages.get(key)
+            if body is not None:
+                self._pages.move_to_end(key)
+            return body
+
+    def put(self, version: object, key: tuple, body: bytes) -> None:
+        """Keep ``body`` as the answer to ``key`` at ``version`` (dropped if outdated)."""
+        with self._lock:
+            if version != self._version:
+                return
+            self._pages[key] = body
+            self._pages.move_to_end(key)
+            while len(self._pages) > self.maxsize:
+                self._pages.popitem(last=False)
+
+
+async def get_page_cache(request: Request) -> PageCache:
+    """The app's cache of template pages (``app.state.template_pages``)."""
+    return request.app.state.template_pages
 
 
 def category_or_422(store, name: str):
@@ -93,6 +145,7 @@ def query_allowed(
 async def query_templates(
     store: StoreDep,
     _: Robot,
+    cache: Annotated[PageCache, Depends(get_page_cache)],
     category: Annotated[str, Query(min_length=1, max_length=64)],
     part: Annotated[str | None, Query(max_length=64)] = None,
     task: Annotated[str | None, Query(max_length=64)] = None,
@@ -101,9 +154,14 @@ async def query_templates(
     offset: Annotated[int, Query(ge=0, le=100_000)] = 0,
 ) -> Response:
     """Templates of a category (part, task, hand optional), by T, within the tutors' rules."""
-    rows, excluded, more = query_allowed(
-        store, category=category, parts=None if part is None else [part], task=task, hand=hand,
-        limit=limit, offset=offset)
-    body = template_page_json(rows, limit=limit, offset=offset,
-                              next_offset=offset + limit if more else None, excluded=excluded)
+    version, key = store.data_version(), (category, part, task, hand, limit, offset)
+    body = cache.get(version, key)
+    if body is None:
+        rows, excluded, more = query_allowed(
+            store, category=category, parts=None if part is None else [part], task=task,
+            hand=hand, limit=limit, offset=offset)
+        body = template_page_json(rows, limit=limit, offset=offset,
+                                  next_offset=offset + limit if more else None,
+                                  excluded=excluded)
+        cache.put(version, key, body)  # errors (404, 422) raised above are not kept
     return Response(body, media_type="application/json")
