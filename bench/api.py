@@ -23,10 +23,13 @@ as a mesh, which is segmented on every request. Prints p50 / p99 / max in ms
 and the throughput, and beside them the server's own time per request (its
 ``Server-Timing`` header), its CPU time per request and the load generator's
 own lag, so that a slow figure can be told apart as server work, waiting for
-a core, or a late client. The goal is template queries p99 < 20 ms at 50
-clients (open loop).
+a core, or a late client. Beside each open-loop run an "ideal server" (a
+process doing 0.5 ms of CPU 100 times a second, timed the same way) shows
+what the machine's scheduling alone costs meanwhile. The goal is template
+queries p99 < 20 ms at 50 clients (open loop).
 
     python -m bench.api                       # defaults: 50 clients, 3000 queries
+    python -m bench.api --only templates --modes open   # the headline figure alone
     python -m bench.api --clients 50 --requests 3000 --rate 2 --mesh-requests 8
 """
 
@@ -257,6 +260,29 @@ def run_load(host: str, port: int, key: str, request: tuple[str, str, bytes], *,
     return rows, float(rows[:, 2].max() - t_start)
 
 
+def _probe(duration_s: float, conn, *, rate_hz: float = 100.0, work_s: float = 5e-4) -> None:
+    """An ideal server in a process of its own: ``work_s`` of CPU per tick at ``rate_hz``.
+
+    Sends back the latencies (s) of its ticks, each timed from its scheduled
+    time as the requests are: what any server would see of this machine's
+    scheduling during the measurement (other users, the hypervisor), without
+    network, GIL or Python of its own beyond a busy loop.
+    """
+    import gc
+
+    gc.disable()
+    lat, t0 = [], time.monotonic()
+    for k in range(int(duration_s * rate_hz)):
+        due = t0 + k / rate_hz
+        if (delay := due - time.monotonic()) > 0:
+            time.sleep(delay)
+        end = time.thread_time() + work_s
+        while time.thread_time() < end:
+            pass
+        lat.append(time.monotonic() - due)
+    conn.send(np.array(lat))
+
+
 def _cpu_s(pid: int) -> float:
     """User + system CPU time (s) of process ``pid`` so far (Linux ``/proc``; NaN elsewhere)."""
     try:
@@ -266,24 +292,39 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _machine_ticks() -> np.ndarray:
+    """All CPUs' ``(total, idle + iowait, steal)`` clock ticks so far (Linux; zeros elsewhere)."""
+    try:
+        v = np.array(Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:], dtype=float)
+    except (OSError, ValueError):
+        return np.zeros(3)
+    return np.array([v[:8].sum(), v[3] + v[4], v[7]])
+
+
 def _report(name: str, rows: np.ndarray, wall: float, clients: int, mode: str,
-            server_cpu_s: float) -> None:
+            server_cpu_s: float, ticks: np.ndarray) -> None:
     """One line: client latency from the scheduled send, the server's own time, the lags.
 
     ``gen lag`` is how late the load generator sent a request after it was due
     and its connection was free (its own distortion; should be ~0);
-    ``server cpu`` the server process's CPU time per request.
+    ``server cpu`` the server process's CPU time per request; ``machine`` how
+    busy all cores were meanwhile (everything: server, clients, other users)
+    and the share the hypervisor stole, ``ticks`` being the change of
+    :func:`_machine_ticks` over the run.
     """
     sched, sent, done, server_ms, lag = rows.T
     lat = (done - sched) * 1e3
     gen_lag = lag * 1e3
+    total = max(ticks[0], 1.0)
+    busy, steal = 100 * (1 - ticks[1] / total), 100 * ticks[2] / total
     pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
     print(f"{name:<26} {mode:<11} {clients:>3} cl {len(lat):>5} req "
           f"p50 {pct(lat, 50):7.2f} p99 {pct(lat, 99):7.2f} max {lat.max():7.2f} ms | "
           f"server p50 {pct(server_ms, 50):5.2f} p99 {pct(server_ms, 99):6.2f} "
           f"max {np.nanmax(server_ms):6.2f} ms | gen lag p99 {pct(gen_lag, 99):5.2f} ms | "
           f"{len(lat) / wall:6.1f} req/s, server cpu {server_cpu_s / len(lat) * 1e3:5.2f} ms/req "
-          f"| load {os.getloadavg()[0]:.2f}", flush=True)
+          f"| machine {busy:3.0f}% busy, {steal:2.0f}% stolen, load {os.getloadavg()[0]:.2f}",
+          flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -333,10 +374,26 @@ def main(argv: list[str] | None = None) -> int:
         mesh_transfer = ("POST", "/api/v1/transfer", json.dumps(mesh_body).encode())
 
         def measure(name, request, *, clients, requests, rate, mode, procs=args.procs):
-            cpu0 = _cpu_s(proc.pid)
+            probe = None
+            if rate:  # the ideal server beside the open-loop runs
+                import multiprocessing as mp
+
+                ctx = mp.get_context("spawn")
+                probe_out, probe_in = ctx.Pipe(duplex=False)
+                probe = ctx.Process(target=_probe, args=(requests / clients / rate, probe_in),
+                                    daemon=True)
+                probe.start()
+            cpu0, ticks0 = _cpu_s(proc.pid), _machine_ticks()
             rows, wall = run_load("127.0.0.1", port, key, request, clients=clients,
                                   requests=requests, rate=rate, procs=procs)
-            _report(name, rows, wall, clients, mode, _cpu_s(proc.pid) - cpu0)
+            _report(name, rows, wall, clients, mode, _cpu_s(proc.pid) - cpu0,
+                    _machine_ticks() - ticks0)
+            if probe is not None:
+                ideal = probe_out.recv() * 1e3
+                probe.join(timeout=30)
+                print(f"{'':26} ideal server beside it (0.5 ms of CPU per tick, 100/s): "
+                      f"p50 {np.percentile(ideal, 50):.2f} p99 {np.percentile(ideal, 99):.2f} "
+                      f"max {ideal.max():.2f} ms", flush=True)
 
         modes = {m.strip() for m in args.modes.split(",")}
         endpoints = [("GET /templates", templates), ("POST /transfer primitives", transfer)]
