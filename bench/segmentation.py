@@ -6,7 +6,10 @@ Builds cgal-ref with the shared build.sh, makes each hammer with the shared
 make_hammer.py, runs cgal_sdf_seg and both modes of ``segment_mesh`` on the
 same file and prints per-mesh times (best of ``--repeat``), the CGAL / project
 time ratio (wall clock, and CPU time of all threads), the per-face Pearson r
-of the raw SDF and the Rand index of the segmentations.
+of the raw SDF and the Rand index of the segmentations. The stage times in
+brackets are those of the fastest run (they add up to its total), and the
+load average is printed with every mesh, since the ratio means little on a busy
+machine.
 """
 
 from __future__ import annotations
@@ -65,24 +68,27 @@ def main() -> None:
             r = json.loads(out.read_text())
             cgal_in = min(t_cgal)  # wall time, as for ours
             raw_ref = np.array([np.nan if x is None or x < 0 else x for x in r["sdf_raw"]])
+            load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
             print(
-                f"mesh {n} target faces: {len(f)} faces; cgal-ref wall {min(t_cgal):.3f} s "
+                f"mesh {n} target faces: {len(f)} faces (load average {load}); "
+                f"cgal-ref wall {min(t_cgal):.3f} s "
                 f"(cpu {min(cpu_cgal):.3f} s, sdf {r['meta']['time_s']['sdf']:.3f} s), "
                 f"{r['n_segments']} segments"
             )
             for cgal in (True, False):
                 p = seg.SegmentationParams(cgal_compatible=cgal)
-                best, best_cpu, s = None, None, None
+                best, best_cpu, s, stages = None, None, None, None
                 for _ in range(a.repeat):
                     t, c = time.perf_counter(), time.process_time()
                     s = seg.segment_mesh(v, f, p)
                     dt, dc = time.perf_counter() - t, time.process_time() - c
-                    best = dt if best is None else min(best, dt)
+                    if best is None or dt < best:
+                        best, stages = dt, s.time_s  # stage times of the fastest run
                     best_cpu = dc if best_cpu is None else min(best_cpu, dc)
                 ok = np.isfinite(raw_ref) & np.isfinite(s.sdf_raw)
                 pr = np.corrcoef(raw_ref[ok], s.sdf_raw[ok])[0, 1]
                 ri = rand_score(np.asarray(r["segment"]), s.segment)
-                stages = ", ".join(f"{k} {x:.3f}" for k, x in s.time_s.items() if k != "total")
+                stages = ", ".join(f"{k} {x:.3f}" for k, x in stages.items() if k != "total")
                 print(
                     f"  {'cgal-compatible' if cgal else 'default (weighted)':18s} "
                     f"{best:.3f} s  ratio cgal/ours {cgal_in / best:5.1f}x  "
