@@ -42,7 +42,6 @@ from __future__ import annotations
 import logging
 import math
 import time
-import warnings
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -74,6 +73,15 @@ class Tolerances:
     graph cut (0.5 s of 1.7 s on a 50k-face hammer) and changed the energy by
     at most 0.1%, but cost part-mapping accuracy on flashlights of the
     generated data set (0.978 -> 0.941, seed 0), so the default converges.
+    ``coarse_*`` and ``band_*``: the default mode's two-level graph cut
+    (:func:`alpha_expansion_two_level`) on meshes of at least
+    ``coarse_min_faces`` faces: faces are grouped in about ``coarse_clusters``
+    cells of a voxel grid, joined only across edges whose dihedral cost (before
+    lambda) is at least ``coarse_merge_cost`` (4: flatter than a 3 degree valley
+    or a 40 degree ridge, so creases, where parts meet, stay cluster borders);
+    the converged cut on the clusters is refined on the faces within
+    ``band_rings`` edge rings of its borders, the band grown (doubled) up to
+    ``band_rounds`` times while the refinement moves a border at the band's edge.
     """
 
     probability: float = 5e-6
@@ -84,6 +92,11 @@ class Tolerances:
     kmeans_iterations: int = 10
     fit_samples: int = 5000
     expansion_sweeps: int = -1
+    coarse_min_faces: int = 8000
+    coarse_clusters: int = 1000
+    coarse_merge_cost: float = 4.0
+    band_rings: int = 4
+    band_rounds: int = 3
 
 
 TOL = Tolerances()
@@ -221,11 +234,12 @@ def fit_mixture(
     sample_weights: np.ndarray | None = None,
     tol: Tolerances = TOL,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Soft clustering of 1-D values with a Gaussian mixture (scikit-learn), default mode.
+    """Soft clustering of 1-D values with a Gaussian mixture, default mode.
 
     Initialised as CGAL does (k-means centres, each component's deviation the
     RMS distance of the values nearest to it, equal mixing weights), but
-    k-means keeps the best of 4 k-means++ starts and EM runs to convergence, on
+    k-means keeps the best of 4 k-means++ starts and EM (:func:`_em_1d`, the
+    iteration of scikit-learn's spherical ``GaussianMixture``) runs to convergence, on
     an area-proportional sample of ``fit_samples`` faces drawn with ``seed``
     when ``sample_weights`` are given. (The CGAL-compatible mode uses
     :func:`em_cgal` instead, CGAL's own arithmetic.)
@@ -245,9 +259,6 @@ def fit_mixture(
       Posterior of each component per face, components by increasing mean.
     means : (k',) float64
     """
-    from sklearn.exceptions import ConvergenceWarning
-    from sklearn.mixture import GaussianMixture
-
     x = np.asarray(values, dtype=np.float64)
     k = int(min(k, len(np.unique(x))))
     if k <= 1:
@@ -267,23 +278,57 @@ def fit_mixture(
     cnt = np.bincount(nearest, minlength=k)
     var = np.bincount(nearest, d2, minlength=k) / np.maximum(cnt, 1)
     var = np.maximum(var, 1e-10)
-    gm = GaussianMixture(
-        n_components=k,
-        covariance_type="spherical",
-        weights_init=np.full(k, 1.0 / k),
-        means_init=centres[:, None],
-        precisions_init=1.0 / var,
-        reg_covar=1e-10,
-        random_state=seed,
-        max_iter=100,
-        tol=1e-5,
+    mix, mean, var = _em_1d(
+        fit_x, np.full(k, 1.0 / k), centres, var, reg=1e-10, iterations=100, tol=1e-5
     )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        gm.fit(fit_x[:, None])
-    order = np.argsort(gm.means_.ravel())
-    proba = gm.predict_proba(x[:, None])[:, order]
-    return proba, gm.means_.ravel()[order]
+    order = np.argsort(mean)
+    mix, mean, var = mix[order], mean[order], var[order]
+    proba = np.exp(_log_responsibility(x, mix, mean, var)[0]).T
+    return proba, mean
+
+
+def _log_responsibility(x, mix, mean, var):
+    """Log posterior of each 1-D Gaussian component, (k, n), and each value's log density, (n,)."""
+    log_p = (
+        -0.5 * (x[None, :] - mean[:, None]) ** 2 / var[:, None]
+        - 0.5 * (np.log(2.0 * np.pi) + np.log(var))[:, None]
+        + np.log(mix)[:, None]
+    )
+    top = log_p.max(axis=0)
+    log_norm = top + np.log(np.exp(log_p - top).sum(axis=0))
+    return log_p - log_norm, log_norm
+
+
+def _em_1d(x, mix, mean, var, *, reg: float, iterations: int, tol: float):
+    """EM of a 1-D Gaussian mixture, as scikit-learn's ``GaussianMixture`` runs it.
+
+    Each iteration is an E-step and an M-step (variances plus ``reg``, counts
+    plus ``10 eps``); it stops when the mean log-likelihood of the E-step changed
+    by less than ``tol``, after at most ``iterations``.
+
+    Parameters
+    ----------
+    x : (n,) float64
+    mix, mean, var : (k,) float64
+      Start weights, means and variances.
+
+    Returns
+    -------
+    mix, mean, var : (k,) float64
+    """
+    eps10 = 10.0 * np.finfo(np.float64).eps
+    lower = -np.inf
+    for _ in range(iterations):
+        log_resp, log_norm = _log_responsibility(x, mix, mean, var)
+        resp = np.exp(log_resp)
+        count = resp.sum(axis=1) + eps10
+        mean = (resp @ x) / count
+        var = np.einsum("kn,kn->k", resp, (x[None, :] - mean[:, None]) ** 2) / count + reg
+        mix = count / count.sum()
+        prev, lower = lower, float(log_norm.mean())
+        if abs(lower - prev) < tol:
+            break
+    return mix, mean, var
 
 
 class CgalRandom:
@@ -329,6 +374,30 @@ CGAL_KMEANS_SEED = 1340818006
 """CGAL_DEFAULT_SEED of ``K_means_clustering.h``."""
 
 
+def nearest_centre(x: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Index of the nearest centre of every value, the first on ties (``argmin`` of ``|x - c|``).
+
+    One pass per centre over contiguous values instead of an (n, k) array.
+
+    Parameters
+    ----------
+    x : (n,) float64
+    centres : (k,) float64
+
+    Returns
+    -------
+    index : (n,) int64
+    """
+    best = np.abs(x - centres[0])
+    index = np.zeros(len(x), dtype=np.int64)
+    for j in range(1, len(centres)):
+        d = np.abs(x - centres[j])
+        closer = d < best
+        index[closer] = j
+        np.minimum(best, d, out=best)
+    return index
+
+
 def kmeans_cgal(x: np.ndarray, k: int, tol: Tolerances = TOL) -> np.ndarray:
     """CGAL's ``K_means_clustering`` (k-means++ start, one run), value for value.
 
@@ -358,7 +427,7 @@ def kmeans_cgal(x: np.ndarray, k: int, tol: Tolerances = TOL) -> np.ndarray:
     c = np.array(centres)
     assign = np.full(len(x), -1)
     for _ in range(tol.kmeans_iterations):
-        new = np.argmin(np.abs(c[None, :] - x[:, None]), axis=1)
+        new = nearest_centre(x, c)
         changed = not np.array_equal(new, assign)
         assign = new
         cnt = np.bincount(assign, minlength=k)
@@ -390,31 +459,35 @@ def em_cgal(x: np.ndarray, k: int, tol: Tolerances = TOL) -> tuple[np.ndarray, n
     """
     x = np.asarray(x, dtype=np.float64)
     mean = kmeans_cgal(x, k, tol)
-    near = np.argmin(np.abs(mean[None, :] - x[:, None]), axis=1)
+    near = nearest_centre(x, mean)
     cnt = np.bincount(near, minlength=k)
     dev = np.sqrt(np.bincount(near, (x - mean[near]) ** 2, minlength=k) / np.maximum(cnt, 1))
     mix = np.full(k, 1.0 / k)
 
+    # components along rows: (k, n) arrays, every reduction over contiguous values
     def weighted(mean, dev, mix):
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            z = (x[:, None] - mean[None, :]) / dev[None, :]
-            p = np.exp(-0.5 * z * z) / dev[None, :]
-        p = np.where(dev[None, :] == 0.0, (x[:, None] == mean[None, :]).astype(float), p)
-        return p * mix[None, :]
+        flat = dev == 0.0
+        inv = 1.0 / np.where(flat, 1.0, dev)
+        with np.errstate(over="ignore", invalid="ignore"):
+            z = (x[None, :] - mean[:, None]) * inv[:, None]
+            p = np.exp(-0.5 * z * z)
+            p *= (inv * mix)[:, None]
+        if np.any(flat):  # a component of equal values: an indicator
+            p[flat] = (x[None, :] == mean[flat, None]) * mix[flat, None]
+        return p
 
     def e_step(mean, dev, mix):
         p = weighted(mean, dev, mix)
-        total = p.sum(axis=1)
+        total = p.sum(axis=0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            resp = p / total[:, None]
-            return resp, float(np.sum(np.log(total)))
+            return p / total, float(np.sum(np.log(total)))
 
     resp, _ = e_step(mean, dev, mix)
     likelihood = -np.finfo(np.float64).max
     for _ in range(tol.em_iterations):
-        member = resp.sum(axis=0)
-        mean = (resp * x[:, None]).sum(axis=0) / member
-        dev = np.sqrt((resp * (x[:, None] - mean[None, :]) ** 2).sum(axis=0) / member)
+        member = resp.sum(axis=1)
+        mean = (resp @ x) / member
+        dev = np.sqrt(np.einsum("kn,kn->k", resp, (x[None, :] - mean[:, None]) ** 2) / member)
         mix = member / len(x)
         resp, new_likelihood = e_step(mean, dev, mix)
         progress = new_likelihood - likelihood
@@ -425,8 +498,8 @@ def em_cgal(x: np.ndarray, k: int, tol: Tolerances = TOL) -> tuple[np.ndarray, n
     mean, dev, mix = mean[order], dev[order], mix[order]
     p = weighted(mean, dev, mix)
     with np.errstate(divide="ignore", invalid="ignore"):
-        proba = p / p.sum(axis=1, keepdims=True)
-    return proba, np.argmax(p, axis=1).astype(np.int64)
+        proba = (p / p.sum(axis=0)).T
+    return proba, np.argmax(p, axis=0).astype(np.int64)
 
 
 def alpha_expansion_cgal(
@@ -612,6 +685,118 @@ def alpha_expansion(
     return order[labels]
 
 
+def alpha_expansion_two_level(
+    unary: np.ndarray,
+    edges: np.ndarray,
+    edge_weights: np.ndarray,
+    *,
+    centroid: np.ndarray,
+    area: np.ndarray,
+    merge_cost: np.ndarray,
+    tol: Tolerances = TOL,
+) -> np.ndarray:
+    """Potts alpha expansion (gco) on face clusters, then on a band of faces around their cut.
+
+    The default mode's energy is area- and length-weighted, so a coarser
+    partition of the surface carries the same energy: a labelling constant on
+    clusters has exactly the energy of the cluster graph (summed data costs,
+    summed weights of the edges between clusters). Clusters are voxel cells of
+    side ``sqrt(area / coarse_clusters)``, split into connected pieces over
+    edges with ``merge_cost >= coarse_merge_cost`` only, so that creases stay
+    cluster borders. The converged expansion on the clusters, started from
+    each cluster's cheapest label, is carried to the faces; then the faces
+    within ``band_rings`` rings of a label change are optimised again (gco,
+    converged) with the faces outside the band held fixed, their edges into the
+    band turned into data costs. While the refinement changes a face at the
+    band's edge, the band is doubled and refined again (``band_rounds``).
+
+    Parameters
+    ----------
+    unary : (F, k) float64
+      Data cost per face and label.
+    edges : (E, 2) int64, ``edges[:, 0] < edges[:, 1]``
+    edge_weights : (E,) float64, >= 0
+      Potts cost of cutting each edge.
+    centroid : (F, 3) float64
+      Face centroids, metres.
+    area : (F,) float64
+      Face areas, m^2.
+    merge_cost : (E,) float64
+      Dihedral cost of each edge before lambda (:func:`dihedral_cost`).
+
+    Returns
+    -------
+    labels : (F,) int64
+      Never of higher energy than the cluster-level labelling; it is a local
+      minimum of every expansion move restricted to the final band.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    f, k = unary.shape
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    w = np.asarray(edge_weights, dtype=np.float64)
+    if k == 1:
+        return np.zeros(f, dtype=np.int64)
+    if len(e) == 0 or not np.any(w > 0):
+        return np.argmin(unary, axis=1).astype(np.int64)
+
+    # clusters: connected pieces of voxel cells, joined across smooth edges only
+    h = math.sqrt(max(float(np.sum(area)), 1e-300) / tol.coarse_clusters)
+    cell = np.floor((centroid - centroid.min(axis=0)) / h).astype(np.int64)
+    dims = cell.max(axis=0) + 1
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    join = (key[e[:, 0]] == key[e[:, 1]]) & (merge_cost >= tol.coarse_merge_cost)
+    ej = e[join]
+    graph = sp.coo_matrix((np.ones(len(ej)), (ej[:, 0], ej[:, 1])), shape=(f, f))
+    n_cl, cluster = connected_components(graph, directed=False)
+    member = sp.csr_matrix((np.ones(f), (cluster, np.arange(f))), shape=(n_cl, f))
+    c_unary = np.asarray(member @ unary)
+    ca, cb = cluster[e[:, 0]], cluster[e[:, 1]]
+    cut = ca != cb
+    pair = np.minimum(ca[cut], cb[cut]) * n_cl + np.maximum(ca[cut], cb[cut])
+    pair_u, inv = np.unique(pair, return_inverse=True)
+    c_edges = np.column_stack([pair_u // n_cl, pair_u % n_cl])
+    c_w = np.bincount(inv.ravel(), w[cut], len(pair_u))
+    c_lab = alpha_expansion(c_unary, c_edges, c_w, np.argmin(c_unary, axis=1), tol)
+    labels = c_lab[cluster]
+    log.debug("two-level graph cut: %d faces in %d clusters", f, n_cl)
+
+    step = sp.csr_matrix(
+        (np.ones(2 * len(e), dtype=np.float32), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
+        shape=(f, f),
+    )
+    rows = np.arange(k)
+    rings = tol.band_rings
+    for _ in range(max(1, tol.band_rounds)):
+        band = np.zeros(f, dtype=bool)
+        change = labels[e[:, 0]] != labels[e[:, 1]]
+        band[e[change].ravel()] = True
+        if not np.any(band):
+            break
+        for _ in range(rings):
+            band |= (step @ band.astype(np.float32)) > 0
+        idx = np.flatnonzero(band)
+        local = np.full(f, -1, dtype=np.int64)
+        local[idx] = np.arange(len(idx))
+        ia, ib = band[e[:, 0]], band[e[:, 1]]
+        b_unary = unary[idx].copy()
+        # an edge from a band face to a fixed face costs its weight unless the labels agree
+        for inside, outside, m in ((0, 1, ia & ~ib), (1, 0, ib & ~ia)):
+            fi, fo, wm = local[e[m, inside]], labels[e[m, outside]], w[m]
+            for lab in rows:
+                b_unary[:, lab] += np.bincount(fi, wm * (fo != lab), len(idx))
+        both = ia & ib
+        b_lab = alpha_expansion(b_unary, local[e[both]], w[both], labels[idx], tol)
+        rim = band & ((step @ (~band).astype(np.float32)) > 0)
+        moved_rim = np.any(b_lab[local[np.flatnonzero(rim)]] != labels[rim])
+        labels[idx] = b_lab
+        if not moved_rim:
+            break
+        rings *= 2
+    return labels
+
+
 def connected_segments(
     labels: np.ndarray,
     adjacency: np.ndarray,
@@ -793,7 +978,8 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
 
     t = time.perf_counter()
     lam = max(0.0, params.smoothing) * LAMBDA_MULTIPLIER
-    pair_w = lam * dihedral_cost(v, f, adjacency, shared)
+    dihedral = dihedral_cost(v, f, adjacency, shared)
+    pair_w = lam * dihedral
     if not cgal:
         ref_area = total_area / params.reference_faces
         # mean edge length of a mesh of reference_faces equilateral triangles
@@ -802,6 +988,15 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
         pair_w = pair_w * (edge_len / ref_len)
     if cgal:
         labels = alpha_expansion_cgal(unary, adjacency, pair_w, init)
+    elif len(f) >= TOL.coarse_min_faces:
+        labels = alpha_expansion_two_level(
+            unary,
+            adjacency,
+            pair_w,
+            centroid=v[f].mean(axis=1),
+            area=area,
+            merge_cost=dihedral,
+        )
     else:
         labels = alpha_expansion(unary, adjacency, pair_w, init)
     times["graph_cut"] = time.perf_counter() - t

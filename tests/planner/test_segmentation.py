@@ -200,6 +200,46 @@ def test_cgal_alpha_expansion_keeps_only_the_first_move():
     assert energy(full) == pytest.approx(energy(ref))
 
 
+def _potts_energy(unary, edges, w, lab):
+    return unary[np.arange(len(lab)), lab].sum() + w[lab[edges[:, 0]] != lab[edges[:, 1]]].sum()
+
+
+def test_two_level_graph_cut_finds_the_split_and_gcos_labels():
+    from planner import sdf
+
+    v, f = hammer(10000)
+    adj, shared = sdf.face_adjacency(f, return_edges=True)
+    area, length, _ = seg._edge_geometry(v, f, adj, shared)
+    truth = head_truth(v, f)
+    # noisy data costs that prefer the true part, an edge cost per unit length
+    rng = np.random.default_rng(0)
+    unary = np.zeros((len(f), 3))
+    unary[np.arange(len(f)), 1 - truth] = 1.0
+    unary[:, 2] = 1.5
+    unary += rng.uniform(0, 0.6, unary.shape)
+    unary *= (area / area.mean())[:, None]
+    dihedral = seg.dihedral_cost(v, f, adj, shared)
+    w = 2.0 * dihedral * length / length.mean()
+    lab = seg.alpha_expansion_two_level(
+        unary, adj, w, centroid=v[f].mean(axis=1), area=area, merge_cost=dihedral
+    )
+    full = seg.alpha_expansion(unary, adj, w, np.argmin(unary, axis=1))
+    assert np.mean(lab == truth) > 0.99
+    assert _potts_energy(unary, adj, w, lab) <= _potts_energy(unary, adj, w, full) * (1 + 1e-9)
+    # no smoothness: every face takes its cheapest label
+    lab0 = seg.alpha_expansion_two_level(
+        unary, adj, 0 * w, centroid=v[f].mean(axis=1), area=area, merge_cost=dihedral
+    )
+    assert np.array_equal(lab0, np.argmin(unary, axis=1))
+
+
+def test_nearest_centre_is_argmin_first_on_ties():
+    x = np.array([0.0, 0.25, 0.5, 0.75, 1.0, 0.6])
+    c = np.array([0.5, 0.0, 1.0, 0.5])
+    want = np.argmin(np.abs(x[:, None] - c[None, :]), axis=1)
+    assert seg.nearest_centre(x, c).tolist() == want.tolist() == [1, 0, 0, 0, 2, 0]
+
+
 def test_dihedral_cost_concave_cheaper_than_convex_flat_dearest():
     # two faces folded by 90 degrees along the x axis, as a ridge (convex) and a valley
     v = np.array(
