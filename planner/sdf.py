@@ -459,31 +459,42 @@ def ring_neighbourhoods(n: int, adjacency: np.ndarray, window: int):
     """All face pairs within ``window`` edge rings, with their ring distance.
 
     Breadth-first over edge neighbours, as CGAL's ``Neighbor_selector_by_edge``,
-    done for all faces at once with sparse matrix products: entry ``(i, j)`` of
-    ``(I + eps A)^window`` (``A`` the face graph) is ``sum_m C(window, m)
-    eps^m (A^m)_ij``, whose leading term is ``eps^d`` times a walk count for the
-    ring distance ``d``; walks of length ``m`` number at most ``degree^m`` (3 for
-    :func:`face_adjacency`), so with ``eps`` small enough ``d`` is
-    ``-log(entry) / -log(eps)`` rounded up after a shift smaller than the margin.
-    Windows too large for float64 fall back to one boolean product per ring.
+    done for all faces at once with sparse matrix products (:func:`_ring_csr`).
 
     Returns
     -------
     rows, cols : (P,) int64
       Pair ``(i, j)``: face ``j`` lies within ``window`` rings of face ``i``
-      (each face is its own neighbour at distance 0).
+      (each face is its own neighbour at distance 0); ``rows`` ascending.
     ring : (P,) int64
       Edge-ring distance of the pair.
     """
+    indptr, cols, ring = _ring_csr(n, np.asarray(adjacency, dtype=np.int64).reshape(-1, 2), window)
+    return np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr)), cols, ring
+
+
+def _ring_csr(n: int, a: np.ndarray, window: int):
+    """:func:`ring_neighbourhoods` as CSR rows: ``(indptr (n+1,), cols (P,), ring (P,))``.
+
+    Entry ``(i, j)`` of ``(I + eps A)^window`` (``A`` the face graph) is
+    ``sum_m C(window, m) eps^m (A^m)_ij``, whose leading term is ``eps^d`` times
+    a walk count for the ring distance ``d``. Walks of length ``m`` number at
+    most ``degree^m`` (3 for :func:`face_adjacency`), so with ``eps = 10^-D``
+    small enough every entry lies in ``[eps^d, 10^(D-2) eps^d]`` and ``d`` is read
+    off its binary exponent. Windows too large for float64 fall back to one
+    boolean product per ring.
+    """
     import scipy.sparse as sp
 
-    a = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
     degree = int(np.bincount(a.ravel(), minlength=n).max()) if len(a) else 1
     # C(window, m) * degree^m bounds an entry's factor over eps^d
     spread = max(math.comb(window, m) * float(degree) ** m for m in range(window + 1))
     digits = math.ceil(math.log10(spread)) + 2
-    if window * digits > 280:  # eps^window would underflow: one product per ring
-        return _ring_neighbourhoods_by_level(n, a, window)
+    if window * digits > 280:  # eps^window would underflow
+        rows, cols, ring = _ring_neighbourhoods_by_level(n, a, window)
+        order = np.lexsort((cols, rows))
+        indptr = np.r_[0, np.cumsum(np.bincount(rows, minlength=n))]
+        return indptr, cols[order], ring[order]
     eps = 10.0**-digits
     step = sp.csr_matrix(
         (
@@ -493,14 +504,16 @@ def ring_neighbourhoods(n: int, adjacency: np.ndarray, window: int):
         shape=(n, n),
     )
     step.sum_duplicates()
-    power = sp.identity(n, dtype=np.float64, format="csr")
-    for _ in range(window):
+    power = step
+    for _ in range(window - 1):
         power = power @ step
-    power = power.tocoo()
-    # an entry lies in [eps^d, 10^(digits - 2) eps^d], so -log10(entry) / digits lies
-    # in (d - 1 + 2 / digits, d]: shift by half that margin and round up
-    ring = np.ceil(-np.log10(power.data) / digits - 1.0 / digits).astype(np.int64)
-    return power.row.astype(np.int64), power.col.astype(np.int64), ring
+    if window == 0:
+        power = sp.identity(n, dtype=np.float64, format="csr")
+    # entry = m 2^e with m in [0.5, 1), so -e log10(2) lies in [digits (d - 1) + 1.7,
+    # digits d): less 1, over digits, it lies strictly between d - 1 and d
+    _, e = np.frexp(power.data)
+    ring = np.ceil((-e * math.log10(2.0) - 1.0) / digits).astype(np.int64)
+    return power.indptr.astype(np.int64), power.indices.astype(np.int64), ring
 
 
 def _ring_neighbourhoods_by_level(n: int, a: np.ndarray, window: int):
@@ -561,22 +574,23 @@ def bilateral_smooth(
     n = len(v)
     if window is None:
         window = window_size(n)
-    rows, cols, ring = ring_neighbourhoods(n, adjacency, window)
+    indptr, cols, ring = _ring_csr(n, np.asarray(adjacency, dtype=np.int64).reshape(-1, 2), window)
+    cnt = np.diff(indptr)
+    start = indptr[:-1]  # every face is in its own window: no empty row
     vc = v[cols]
-    diff = vc - v[rows]
+    diff = vc - np.repeat(v, cnt)
     sq = diff * diff
-    cnt = np.bincount(rows, minlength=n)
-    dev = np.sqrt(np.bincount(rows, sq, minlength=n) / cnt)
+    dev = np.sqrt(np.add.reduceat(sq, start) / cnt)
     sigma_r = 1.5 * dev
     # -1 / (2 sigma_r^2) per face; faces with a uniform window keep their value
     gain = np.where(dev > 0, -0.5 / np.where(dev > 0, sigma_r, 1.0) ** 2, 0.0)
     sigma_s = window / 2.0
     spatial = np.exp(-0.5 * (np.arange(window + 1) / sigma_s) ** 2)  # per ring distance
-    w = np.exp(sq * gain[rows]) * spatial[ring]
+    w = np.exp(sq * np.repeat(gain, cnt)) * spatial[ring]
     if weights is not None:
         w = w * np.asarray(weights, dtype=np.float64)[cols]
-    num = np.bincount(rows, w * vc, minlength=n)
-    den = np.bincount(rows, w, minlength=n)
+    num = np.add.reduceat(w * vc, start)
+    den = np.add.reduceat(w, start)
     return np.where(dev > 0, num / np.where(den > 0, den, 1.0), v)
 
 
