@@ -88,16 +88,18 @@ def fill_store(home: Path, n_templates: int, seed: int = 0) -> str:
         return create_key(store, "robot", label="bench")[1]
 
 
-def start_server(home: Path, port: int) -> subprocess.Popen:
-    """The API as ``partgrasp serve`` runs it (``server.serve.serve``, without the UI) in a
-    child process, with the Server-Timing header on; returns once /health answers."""
+def start_server(home: Path, port: int, *, ui: bool = False) -> subprocess.Popen:
+    """The API as ``partgrasp serve`` runs it (``server.serve.serve``; the labelling UI in
+    the same process if ``ui``) in a child process, with the Server-Timing header on;
+    returns once /health answers."""
     import httpx
 
     env = {**os.environ, "PARTGRASP_HOME": str(home), "PYTHONPATH": str(ROOT),
-           "PARTGRASP_API_PORT": str(port), "PARTGRASP_SERVER_TIMING": "true"}
+           "PARTGRASP_API_PORT": str(port), "PARTGRASP_UI_PORT": str(_free_port()),
+           "PARTGRASP_SERVER_TIMING": "true"}
     proc = subprocess.Popen(
         [sys.executable, "-c", "from server.serve import serve; from server.settings import "
-         "Settings; serve(Settings(), ui=False)"], env=env, cwd=str(ROOT))
+         f"Settings; serve(Settings(), ui={bool(ui)})"], env=env, cwd=str(ROOT))
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         try:
@@ -167,6 +169,7 @@ async def _client_loops(host: str, port: int, key: str, request: tuple[str, str,
         closed = not isinstance(schedule, np.ndarray)
         times = range(int(schedule)) if closed else (t_start + schedule).tolist()
         t_free = t_start
+        await asyncio.sleep(max(0.0, t_start - time.monotonic()))  # the closed loop too
         for t_sched in times:
             if closed:
                 t_sched = time.monotonic()
@@ -339,6 +342,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--procs", type=int, default=2, help="load-generator processes")
     p.add_argument("--only", choices=("templates", "transfer"), default=None,
                    help="measure one endpoint only")
+    p.add_argument("--ui", action="store_true",
+                   help="run the labelling UI in the server process too, as partgrasp serve does")
     p.add_argument("--modes", default="sequential,closed,open",
                    help="comma-separated load models to run (sequential, closed, open)")
     args = p.parse_args(argv)
@@ -350,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
         home = Path(tmp)
         key = fill_store(home, args.templates)
         port = _free_port()
-        proc = start_server(home, port)
+        proc = start_server(home, port, ui=args.ui)
 
         query = urllib.parse.urlencode({"category": "hammer", "part": "handle", "task": "use",
                                         "hand": "panda", "limit": 20})
@@ -400,7 +405,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.only is not None:
             endpoints = endpoints[:1] if args.only == "templates" else endpoints[1:]
         try:
-            print(f"{args.templates} templates in the store; server: uvicorn, 1 process, "
+            print(f"{args.templates} templates in the store; server: uvicorn, 1 process"
+                  f"{' with the labelling UI' if args.ui else ''}, "
                   f"loopback; load generator: {args.procs} processes; {os.cpu_count()} cores "
                   f"shared by server and clients; load {os.getloadavg()[0]:.2f}")
             print("latency from the scheduled send to the answer (ms); server = its "
