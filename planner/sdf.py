@@ -197,7 +197,9 @@ def compute_sdf(
     tri = v[f]  # (F, 3, 3)
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     dbl_area = np.linalg.norm(cross, axis=1)
-    used = v[np.unique(f)]
+    is_used = np.zeros(len(v), dtype=bool)
+    is_used[f.ravel()] = True
+    used = v[is_used]
     lo = used.min(axis=0)
     diag = float(np.linalg.norm(used.max(axis=0) - lo))
     ok = dbl_area > tol.degenerate_area * max(diag, 1e-300) ** 2
@@ -224,25 +226,31 @@ def compute_sdf(
     coef32 = coef.astype(np.float32)
     ng_norm = (dbl_area * scale * scale).astype(np.float32)  # |Ng| Embree reports per face
 
+    # origin and direction of ray r of a face as rows of one product:
+    # [o_r; d_r] = [[1, off c_r], [0, c_r]] . [centroid; inward; base1; base2]
+    lift = np.zeros((2 * rays, 4), dtype=np.float32)
+    lift[:rays, 0] = 1.0
+    lift[:rays, 1:] = coef32 * np.float32(offset * scale)
+    lift[rays:, 1:] = coef32
+
     def run(chunk: np.ndarray) -> np.ndarray:
+        n = len(chunk)
         inward = -out_normal[chunk]
         b1, b2 = plane_basis(inward)
-        # (n, R, 3) unit directions, built in float32 (Embree's precision)
-        d = inward.astype(np.float32)[:, None, :] * coef32[None, :, 0, None]
-        d += b1.astype(np.float32)[:, None, :] * coef32[None, :, 1, None]
-        d += b2.astype(np.float32)[:, None, :] * coef32[None, :, 2, None]
-        o = ((centroid[chunk] - lo) * scale).astype(np.float32)[:, None, :] + np.float32(
-            offset * scale
-        ) * d
-        r = scene.run(o.reshape(-1, 3), d.reshape(-1, 3), output=1)
-        hit = r["primID"].reshape(len(chunk), rays)
-        ng = r["Ng"].reshape(len(chunk), rays, 3)  # hit face's geometric normal, not unit
+        frame = np.stack([(centroid[chunk] - lo) * scale, inward, b1, b2]).astype(np.float32)
+        # one float32 GEMM (Embree's precision) instead of broadcasts over 3-vectors
+        od = (lift @ frame.reshape(4, -1)).reshape(2, rays, n, 3).transpose(0, 2, 1, 3)
+        o = np.ascontiguousarray(od[0]).reshape(-1, 3)
+        d = np.ascontiguousarray(od[1])  # (n, R, 3) unit directions
+        r = scene.run(o, d.reshape(-1, 3), output=1)
+        hit = r["primID"].reshape(n, rays)
+        ng = r["Ng"].reshape(n, rays, 3)  # hit face's geometric normal, not unit
         # CGAL keeps a ray only if it leaves through the front of the hit face
         # (acute angle with its outward normal), never the face it starts from
         hit_ok = (hit >= 0) & (hit != chunk[:, None])
         front = np.einsum("nrc,nrc->nr", ng, d) > tol.grazing * ng_norm[np.where(hit_ok, hit, 0)]
         acc = front & hit_ok
-        length = r["tfar"].reshape(len(chunk), rays).astype(np.float64) / scale + offset
+        length = r["tfar"].reshape(n, rays).astype(np.float64) / scale + offset
         dist = np.where(acc, length, np.nan)
         return robust_mean(dist, samples[:, 2], mad_factor=tol.mad_factor)
 
@@ -253,13 +261,17 @@ def compute_sdf(
     n_chunks = -(-len(ok_idx) * rays // tol.batch_rays)
     n_chunks = min(len(ok_idx), -(-n_chunks // n_workers) * n_workers)
     chunks = np.array_split(ok_idx, n_chunks)
-    if n_workers > 1 and len(chunks) > 1:
-        from concurrent.futures import ThreadPoolExecutor
+    from threadpoolctl import threadpool_limits
 
-        with ThreadPoolExecutor(n_workers) as ex:
-            results = list(ex.map(run, chunks))
-    else:
-        results = [run(c) for c in chunks]
+    # the products per chunk are small: BLAS threads would only contend with the workers
+    with threadpool_limits(limits=1, user_api="blas"):
+        if n_workers > 1 and len(chunks) > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(n_workers) as ex:
+                results = list(ex.map(run, chunks))
+        else:
+            results = [run(c) for c in chunks]
     for chunk, res in zip(chunks, results, strict=True):
         sdf[chunk] = res
     n_missing = int(np.count_nonzero(np.isnan(sdf)))
