@@ -23,12 +23,25 @@ VIEWS = ("Label", "Category", "Grasps", "Transfer", "Plots", "Jobs")
 
 @dataclass
 class ClientViews:
-    """The views built for one client."""
+    """The views built for one client (each built the first time it is shown)."""
 
     client: object
     views: dict[str, object] = field(default_factory=dict)
     active: str = "Label"
-    build_s: float = 0.0  # server time to build the views and send the first scene
+    build_s: float = 0.0  # server time to build the first view and send its scene
+    lock: threading.RLock = field(default_factory=threading.RLock)
+
+
+def _view_classes() -> dict[str, type]:
+    """The view class of each name in :data:`VIEWS`."""
+    from annotator.category_view import CategoryView
+    from annotator.grasps import GraspView, TransferView
+    from annotator.jobs_view import JobsView
+    from annotator.labelling import LabellingView
+    from annotator.plots import PlotsView
+
+    return {"Label": LabellingView, "Category": CategoryView, "Grasps": GraspView,
+            "Transfer": TransferView, "Plots": PlotsView, "Jobs": JobsView}
 
 
 class AnnotatorApp:
@@ -65,26 +78,18 @@ class AnnotatorApp:
     def _on_connect(self, client) -> None:
         import time
 
-        from annotator.category_view import CategoryView
-        from annotator.grasps import GraspView, TransferView
-        from annotator.jobs_view import JobsView
-        from annotator.labelling import LabellingView
-        from annotator.plots import PlotsView
-
         t0 = time.perf_counter()
+        self.fire("client_connected", client.client_id)
         cv = ClientViews(client)
         with self._lock:
             self.clients[client.client_id] = cv
+        # The labelling view first, and its object before any GUI (see LabellingView):
+        # the tutor waits for the object. The other views are built when first shown,
+        # so their hidden folders do not delay the first frame.
+        self.show_view(client.client_id, "Label")
         client.gui.configure_theme(control_width="large")
         switch = client.gui.add_button_group("View", VIEWS, order=0)
-        cv.views["Label"] = LabellingView(self, client)
-        cv.views["Category"] = CategoryView(self, client)
-        cv.views["Grasps"] = GraspView(self, client)
-        cv.views["Transfer"] = TransferView(self, client)
-        cv.views["Plots"] = PlotsView(self, client)
-        cv.views["Jobs"] = JobsView(self, client)
         switch.on_click(lambda e: self.show_view(client.client_id, e.target.value))
-        self.show_view(client.client_id, "Label")
         cv.build_s = time.perf_counter() - t0
         self.fire("client_ready", client.client_id, cv)
 
@@ -99,13 +104,19 @@ class AnnotatorApp:
                     close()
 
     def show_view(self, client_id: int, name: str) -> None:
-        """Show view ``name`` (one of :data:`VIEWS`) to a client, hiding the others."""
+        """Show view ``name`` (one of :data:`VIEWS`) to a client, hiding the others.
+
+        A view is built the first time it is shown.
+        """
         cv = self.clients[client_id]
-        cv.active = name
-        for key, view in cv.views.items():
-            if key != name:
-                view.set_visible(False)
-        cv.views[name].set_visible(True)
+        with cv.lock:
+            if name not in cv.views:
+                cv.views[name] = _view_classes()[name](self, cv.client)
+            cv.active = name
+            for key, view in cv.views.items():
+                if key != name:
+                    view.set_visible(False)
+            cv.views[name].set_visible(True)
         self.fire("view_shown", client_id, name)
 
 
@@ -126,6 +137,19 @@ class AnnotatorHandle:
         """Stop the viser server and close the store."""
         self.server.stop()
         self.app.store.close()
+
+
+def configure_scene(server) -> None:
+    """The scene settings every client gets: +z up, plain lights, no shadows.
+
+    Plain lights, no HDRI environment map and no shadow maps: in software WebGL
+    (SwiftShader) the image-based lighting and shadow passes dominate each frame.
+    """
+    server.scene.set_up_direction("+z")
+    server.scene.configure_environment_map(hdri=None)
+    server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+    server.scene.add_light_hemisphere("/lights/sky", sky_color=(255, 255, 255),
+                                      ground_color=(120, 120, 130), intensity=2.0)
 
 
 def start_annotator(store_path: str | Path, *, host: str = "127.0.0.1",
@@ -149,20 +173,13 @@ def start_annotator(store_path: str | Path, *, host: str = "127.0.0.1",
     store = Store(path)
     pipeline.ensure_categories(store)
     pipeline.ensure_hands(store)
-    import annotator.category_view  # noqa: F401  (import the views now, not on the first
-    import annotator.grasps  # noqa: F401          connect, which a tutor would wait for)
-    import annotator.jobs_view  # noqa: F401
-    import annotator.labelling  # noqa: F401
-    import annotator.plots  # noqa: F401
+    # Import the views, and scipy's graph module for closed_outward, now rather than
+    # on the first connect: the tutor would wait for them (~0.4 s on 2 cores).
+    _view_classes()
+    import scipy.sparse.csgraph  # noqa: F401
 
     server = viser.ViserServer(host=host, port=port, label="PartGrasp annotator", verbose=False)
-    server.scene.set_up_direction("+z")
-    # Plain lights, no HDRI environment map and no shadow maps: in software WebGL
-    # (SwiftShader) the image-based lighting and shadow passes dominate each frame.
-    server.scene.configure_environment_map(hdri=None)
-    server.scene.configure_default_lights(enabled=True, cast_shadow=False)
-    server.scene.add_light_hemisphere("/lights/sky", sky_color=(255, 255, 255),
-                                      ground_color=(120, 120, 130), intensity=2.0)
+    configure_scene(server)
     app = AnnotatorApp(store, server, path)
     real = int(server.get_port())
     if port and real != port:

@@ -64,6 +64,11 @@ class LabellingView:
                                   on_click=self._on_segment_click,
                                   on_drag=self._on_segment_drag)
         self.candidate_mesh = SegmentedMesh(app.server, client.scene, f"{self.ROOT}/candidate")
+        # The object goes out before the GUI: the browser handles everything queued in
+        # one go, so a mesh sent after ~40 GUI messages waits for the panel to render.
+        first = self._first_object()
+        if first is not None:
+            self._open(first)
         self._build_gui()
 
     # -- GUI -------------------------------------------------------------------
@@ -71,9 +76,10 @@ class LabellingView:
         gui = self.client.gui
         cats = [c.name for c in self.store.list_categories()] or ["hammer"]
         with_objects = [c for c in cats if self.store.list_objects(c)] or cats
+        initial = self.session.obj.category if self.session is not None else with_objects[0]
         self.folder = gui.add_folder("Label parts", order=10)
         with self.folder:
-            self.category_dd = gui.add_dropdown("Category", cats, initial_value=with_objects[0])
+            self.category_dd = gui.add_dropdown("Category", cats, initial_value=initial)
             self.object_dd = gui.add_dropdown("Object", ["(none)"])
             self.reload_btn = gui.add_button("Reload")
             self.status_md = gui.add_markdown("Choose an object.")
@@ -123,6 +129,9 @@ class LabellingView:
         self.propose_btn.on_click(lambda _: self.propose())
         self.confirm_btn.on_click(lambda _: self.confirm_proposal())
         self.refresh_objects()
+        if self.session is not None:
+            self._rebuild_part_buttons()
+            self._update_status()
 
     def _guarded(self, fn) -> None:
         """Run a GUI callback unless the view itself is assigning widget values."""
@@ -197,14 +206,29 @@ class LabellingView:
         if text and text[0].isdigit():
             self.select_object(int(text.split(":", 1)[0]))
 
+    def _first_object(self) -> int | None:
+        """The object a new tab opens: the first of the first category that has objects."""
+        for c in self.store.list_categories():
+            objs = self.store.list_objects(c.name)
+            if objs:
+                return objs[0].id
+        return None
+
+    def _open(self, object_id: int) -> None:
+        """The scene side of opening an object: session, drawing, camera (no GUI)."""
+        self.session = LabelSession(self.store, int(object_id))
+        self.selected = None
+        self.proposal = None
+        self.app.current_object[self.client.client_id] = int(object_id)
+        self.redraw(full=True)
+        self.look_at_object()
+        self.app.fire("object_sent", self.client.client_id, int(object_id))
+
     def select_object(self, object_id: int) -> None:
         """Open object ``object_id``: load its session, draw it, reset selection."""
         with self._lock:
-            self.session = LabelSession(self.store, int(object_id))
-            self.selected = None
-            self.proposal = None
             self.discard_rerun()
-            self.app.current_object[self.client.client_id] = int(object_id)
+            self._open(object_id)
             self._syncing = True
             try:
                 if self.category_dd.value != self.session.obj.category:
@@ -212,9 +236,7 @@ class LabellingView:
             finally:
                 self._syncing = False
             self._rebuild_part_buttons()
-            self.redraw(full=True)
             self._update_status()
-            self.look_at_object()
 
     def look_at_object(self) -> None:
         """Point the client's camera at the object from the front-right, above."""
@@ -264,7 +286,7 @@ class LabellingView:
         else:
             seg, n, colors = s.face_segment, s.n_segments, self.colors()
         if full:
-            self.mesh.show(s.vertices, s.faces, seg, n, colors)
+            self.mesh.show(s.vertices, s.faces, seg, n, colors, closed=s.closed)
         else:
             self.mesh.recolor(colors)
 
@@ -442,7 +464,7 @@ class LabellingView:
         self.candidate_mesh.position = offset
         names = [proposal.get(k) for k in range(seg.n_segments)]
         self.candidate_mesh.show(s.vertices, s.faces, seg.segment, seg.n_segments,
-                                 segment_colors(names, s.category.part_names))
+                                 segment_colors(names, s.category.part_names), closed=s.closed)
         self.accept_btn.disabled = self.discard_btn.disabled = False
         self._update_status(f"Re-run: {seg.n_segments} segments (shown beside the current "
                             "one); accept or discard.")

@@ -69,16 +69,57 @@ def legend_html(vocabulary: Sequence[str], present: Sequence[str] = ()) -> str:
 
 def split_by_segment(vertices: np.ndarray, faces: np.ndarray, face_segment: np.ndarray,
                      n_segments: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per segment ``(vertices (n, 3) float32, faces (m, 3) uint32)`` holding only its faces."""
+    """Per segment ``(vertices (n, 3) float32, faces (m, 3) uint32)`` holding only its faces.
+
+    A segment's vertices keep their order in ``vertices`` (V, 3); ``faces`` (F, 3)
+    int index them and ``face_segment`` (F,) int gives each face's segment.
+    """
     order = np.argsort(face_segment, kind="stable")
     bounds = np.searchsorted(face_segment[order], np.arange(n_segments + 1))
+    used = np.zeros(len(vertices), dtype=bool)
+    new_index = np.empty(len(vertices), dtype=np.uint32)
     out = []
     for k in range(n_segments):
         fk = faces[order[bounds[k]:bounds[k + 1]]]
-        used, inv = np.unique(fk, return_inverse=True)
-        out.append((np.asarray(vertices[used], dtype=np.float32),
-                    inv.reshape(-1, 3).astype(np.uint32)))
+        used[:] = False
+        used[fk.ravel()] = True
+        keep = np.flatnonzero(used)  # a mask, not np.unique: no sort of 3 m indices
+        new_index[keep] = np.arange(len(keep), dtype=np.uint32)
+        out.append((np.asarray(vertices[keep], dtype=np.float32), new_index[fk]))
     return out
+
+
+def closed_outward(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether no back face of the mesh can be seen from outside it.
+
+    True when the surface is closed and consistently wound (every directed edge
+    (a, b) of ``faces`` (F, 3) int occurs once, and so does (b, a)) and each
+    connected piece encloses a positive volume (its normals point out).
+    Drawing such a mesh front faces only looks the same from outside and
+    halves what software WebGL rasterises.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(faces, dtype=np.int64)
+    if len(f) == 0:
+        return False
+    n = len(vertices)
+    a, b = f.ravel(), f[:, [1, 2, 0]].ravel()
+    # Each undirected edge, with its direction in the lowest bit, sorted once: a closed,
+    # consistently wound surface gives pairs (edge, forward), (edge, backward), each edge once.
+    c = np.sort((np.minimum(a, b) * n + np.maximum(a, b)) * 2 + (a > b))
+    if len(c) % 2 or np.any(a == b):
+        return False
+    first, second = c[0::2], c[1::2]
+    if np.any(first >> 1 != second >> 1) or np.any(first & 1) or not np.all(second & 1) \
+            or np.any(first[1:] >> 1 == second[:-1] >> 1):
+        return False
+    _, piece = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)),
+                                    directed=False)
+    t = np.asarray(vertices, dtype=np.float64)[f]
+    volume6 = np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2]))
+    return bool(np.all(np.bincount(piece[f[:, 0]], weights=volume6) > 0))
 
 
 class SegmentedMesh:
@@ -100,10 +141,10 @@ class SegmentedMesh:
         self.on_click, self.on_drag, self.opacity = on_click, on_drag, opacity
         self.handles: list = []
 
-    def _add(self, k: int, v: np.ndarray, f: np.ndarray, color) -> object:
+    def _add(self, k: int, v: np.ndarray, f: np.ndarray, color, side: str) -> object:
         h = self.scene.add_mesh_simple(
             f"{self.root}/seg/{k}", v, f, color=tuple(int(c) for c in color),
-            position=tuple(self.position), side="double", opacity=self.opacity,
+            position=tuple(self.position), side=side, opacity=self.opacity,
             cast_shadow=False, receive_shadow=False)  # shadows double the software frame time
         if self.on_click is not None:
             h.on_click(lambda event, k=k: self.on_click(k, event))
@@ -112,18 +153,24 @@ class SegmentedMesh:
         return h
 
     def show(self, vertices: np.ndarray, faces: np.ndarray, face_segment: np.ndarray,
-             n_segments: int, colors: np.ndarray) -> None:
-        """Draw (or redraw in place) the segments with ``colors`` (n_segments, 3) uint8."""
+             n_segments: int, colors: np.ndarray, *, closed: bool = False) -> None:
+        """Draw (or redraw in place) the segments with ``colors`` (n_segments, 3) uint8.
+
+        ``closed``: the mesh is :func:`closed_outward`, so back faces are culled.
+        """
         pieces = split_by_segment(vertices, faces, np.asarray(face_segment), n_segments)
+        side = "front" if closed else "double"
         with self.server.atomic():
             for k, (v, f) in enumerate(pieces):
                 if k < len(self.handles):
                     h = self.handles[k]
                     h.vertices, h.faces = v, f
                     h.color = tuple(int(c) for c in colors[k])
+                    if h.side != side:
+                        h.side = side
                     h.visible = len(f) > 0
                 else:
-                    self.handles.append(self._add(k, v, f, colors[k]))
+                    self.handles.append(self._add(k, v, f, colors[k], side))
             for h in self.handles[n_segments:]:
                 h.remove()
             del self.handles[n_segments:]

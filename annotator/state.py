@@ -146,6 +146,7 @@ class LabelSession:
     parts: tuple[PartLabel, ...] = ()
     undo_stack: list[Snapshot] = field(default_factory=list)
     _ray: object = None
+    _closed: bool | None = None
 
     def __post_init__(self) -> None:
         self.vertices, self.faces = self.store.object_mesh(self.object_id)
@@ -182,6 +183,15 @@ class LabelSession:
             for s in p.segment_ids:
                 names[s] = p.name
         return names
+
+    @property
+    def closed(self) -> bool:
+        """Whether the object is closed with outward normals (back faces never seen), cached."""
+        if self._closed is None:
+            from annotator.scene import closed_outward
+
+            self._closed = closed_outward(self.vertices, self.faces)
+        return self._closed
 
     def mesh(self):
         """The object as a ``trimesh.Trimesh`` (ray casting), built once."""

@@ -210,3 +210,18 @@ def test_proposal_falls_back_to_part_mapping_without_labelled_instances(view, ob
     gt = objects[4]
     body = gt.part_names.index("body")
     assert proposal[body] == "body"  # the big container segment is recognised
+
+
+def test_a_closed_object_is_drawn_front_faces_only_and_an_open_one_both(view):
+    obj = _hammer(view, 0)
+    view.select_object(obj.id)
+    assert view.session.closed
+    assert {h.side for h in view.mesh.handles} == {"front"}
+    # The same object with a hole (as many scans are): both sides, in place.
+    v, f = view.store.object_mesh(obj.id)
+    view.session.faces = f[1:]
+    view.session._closed = None
+    view.session.face_segment = view.session.face_segment[1:]
+    view.redraw(full=True)
+    assert not view.session.closed
+    assert {h.side for h in view.mesh.handles} == {"double"}
