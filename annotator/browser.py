@@ -42,6 +42,7 @@ class Browser:
     def __init__(self, handle, *, width: int = 1280, height: int = 800) -> None:
         self.handle, self.width, self.height = handle, width, height
         self._pw = self._ctx = self.page = None
+        self.profile_dir: str | None = None  # the fresh Chromium profile, once entered
         self.views = None
         self.client_id = None
 
@@ -49,8 +50,9 @@ class Browser:
         from playwright.sync_api import sync_playwright
 
         self._pw = sync_playwright().start()
+        self.profile_dir = tempfile.mkdtemp(prefix="partgrasp-chromium-")
         self._ctx = self._pw.chromium.launch_persistent_context(
-            tempfile.mkdtemp(prefix="partgrasp-chromium-"), executable_path=CHROMIUM,
+            self.profile_dir, executable_path=CHROMIUM,
             headless=True, args=list(FLAGS), viewport={"width": self.width, "height": self.height})
         self.page = self._ctx.pages[0] if self._ctx.pages else self._ctx.new_page()
         return self
@@ -117,6 +119,40 @@ class Browser:
         f = (box["height"] / 2) / np.tan(cam.fov / 2)
         return (box["x"] + box["width"] / 2 + f * p[0] / p[2],
                 box["y"] + box["height"] / 2 + f * p[1] / p[2])
+
+    def cpu_seconds(self) -> float:
+        """CPU time (user + system, s) used so far by this browser's Chromium processes.
+
+        The browser process is the one started on :attr:`profile_dir`; its renderer,
+        GPU (SwiftShader) and utility processes are its descendants. Linux only.
+        """
+        import os
+        from pathlib import Path
+
+        parent, ticks, root = {}, {}, None
+        for d in Path("/proc").iterdir():
+            if not d.name.isdigit():
+                continue
+            try:
+                stat = (d / "stat").read_text()
+                cmd = (d / "cmdline").read_bytes()
+            except OSError:  # exited meanwhile
+                continue
+            fields = stat[stat.rindex(")") + 2:].split()
+            pid = int(d.name)
+            parent[pid] = int(fields[1])
+            ticks[pid] = int(fields[11]) + int(fields[12])
+            if root is None and self.profile_dir and self.profile_dir.encode() in cmd \
+                    and b"--type=" not in cmd:
+                root = pid
+        total = 0
+        for pid in ticks:
+            p = pid
+            while p not in (root, 0, 1) and p in parent:
+                p = parent[p]
+            if p == root and root is not None:
+                total += ticks[pid]
+        return total / os.sysconf("SC_CLK_TCK")
 
     def click_world(self, point_world) -> None:
         x, y = self.project(point_world)
