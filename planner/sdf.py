@@ -8,8 +8,8 @@ CGAL 5.5, ``SDF_calculation.h``, ``Disk_samplers.h``, ``Filters.h``):
    directions come from Vogel's golden-angle disk sampling biased towards the
    centre (radius ``i / N``, all weights 1), laid on the plane basis CGAL's
    ``Plane_3::base1 / base2`` would give. All rays of all faces are cast in
-   batches with Embree (embreex, the engine of trimesh's ray module, called directly so
-   the batches run on both cores); a ray counts only if
+   batches with Embree (embreex, the engine of trimesh's ray module, called directly;
+   on Linux a forked process casts half of them on the second core); a ray counts only if
    its first hit leaves the surface from the inside (acute angle with the hit
    face's inward normal), otherwise it is dropped, as in CGAL.
 2. Per face, ray lengths further than 1.5 median absolute deviations from the
@@ -31,6 +31,8 @@ from __future__ import annotations
 import logging
 import math
 import os
+import sys
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,8 +57,10 @@ class Tolerances:
     faces).
     ``mad_factor``: CGAL_NUMBER_OF_MAD, rays within this many median absolute
     deviations of the median are kept.
-    ``batch_rays``: rays cast per Embree call (bounds temporary memory and
-    gives the worker threads chunks to share).
+    ``batch_rays``: rays cast per Embree call (bounds temporary memory).
+    ``fork_rays``: with two workers, meshes with at least this many rays cast
+    half of them in a forked process (embreex holds the GIL, so threads do not
+    help); ``fork_timeout``: seconds to wait for it before casting its rays here.
     """
 
     ray_offset: float = 1e-5
@@ -64,6 +68,8 @@ class Tolerances:
     degenerate_area: float = 1e-14
     mad_factor: float = 1.5
     batch_rays: int = 1 << 18
+    fork_rays: int = 1 << 18
+    fork_timeout: float = 60.0
 
 
 TOL = Tolerances()
@@ -182,8 +188,9 @@ def compute_sdf(
     cone_angle : float
       Full opening angle of the ray cone, radians, clamped to [0, pi].
     workers : int, optional
-      Threads casting face chunks in parallel (Embree and numpy release the
-      GIL); default ``min(2, os.cpu_count())``.
+      Processes casting rays: with 2 or more, large meshes cast half of their
+      rays in a forked child process on Linux (see ``Tolerances.fork_rays``);
+      default ``min(2, os.cpu_count())``. The result does not depend on it.
 
     Returns
     -------
@@ -263,13 +270,17 @@ def compute_sdf(
     chunks = np.array_split(ok_idx, n_chunks)
     from threadpoolctl import threadpool_limits
 
-    # the products per chunk are small: BLAS threads would only contend with the workers
+    # the products per chunk are small: BLAS threads would only contend with the rays
     with threadpool_limits(limits=1, user_api="blas"):
-        if n_workers > 1 and len(chunks) > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
-            with ThreadPoolExecutor(n_workers) as ex:
-                results = list(ex.map(run, chunks))
+        split = n_workers > 1 and len(chunks) > 1 and len(ok_idx) * rays >= tol.fork_rays
+        if split and _can_fork():
+            # embreex holds the GIL while it casts, so threads cannot share the
+            # rays: a forked copy of this process (scene committed, memory shared
+            # copy-on-write) casts the second half
+            one = np.ones((1, 3), np.float32)
+            scene.run(one, one)  # commit: build the BVH once, before the fork
+            half = len(chunks) // 2
+            results = _run_split(run, chunks[:half], chunks[half:], timeout=tol.fork_timeout)
         else:
             results = [run(c) for c in chunks]
     for chunk, res in zip(chunks, results, strict=True):
@@ -278,6 +289,65 @@ def compute_sdf(
     if n_missing:
         log.info("SDF: %d of %d faces have no ray value", n_missing, len(f))
     return sdf
+
+
+def _can_fork() -> bool:
+    """Whether :func:`_run_split` may fork: Linux only (macOS frameworks are not fork-safe)."""
+    return sys.platform.startswith("linux") and hasattr(os, "fork")
+
+
+def _run_split(run, mine: list, theirs: list, *, timeout: float) -> list[np.ndarray]:
+    """``[run(c) for c in mine + theirs]``, the ``theirs`` part in a forked child process.
+
+    ``run`` maps an index chunk to a float64 vector of the same length. The
+    child computes its chunks, sends the values through a pipe and exits with
+    ``os._exit`` (no cleanup handlers run twice); the parent computes its own
+    chunks meanwhile. If the child fails, sends a short answer or gives no
+    answer within ``timeout`` seconds (a lock held by another thread at fork
+    time, for one), it is killed and the parent computes ``theirs`` itself, so
+    the result never depends on the child.
+    """
+    import select
+    import signal
+
+    expect = sum(len(c) for c in theirs) * 8
+    r_fd, w_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child: no logging, no imports, only numpy and the scene
+        status = 1
+        try:
+            os.close(r_fd)
+            data = np.concatenate([run(c) for c in theirs]).astype(np.float64).tobytes()
+            view = memoryview(data)
+            while view:
+                view = view[os.write(w_fd, view) :]
+            status = 0
+        finally:
+            os._exit(status)
+    os.close(w_fd)
+    try:
+        results = [run(c) for c in mine]
+        buf = bytearray()
+        deadline = time.monotonic() + timeout
+        while len(buf) < expect:
+            ready, _, _ = select.select([r_fd], [], [], max(0.0, deadline - time.monotonic()))
+            if not ready:
+                break
+            block = os.read(r_fd, min(1 << 20, expect - len(buf)))
+            if not block:
+                break
+            buf += block
+    finally:
+        os.close(r_fd)
+    if len(buf) < expect:
+        os.kill(pid, signal.SIGKILL)
+    _, status = os.waitpid(pid, 0)
+    if len(buf) == expect and os.waitstatus_to_exitcode(status) == 0:
+        values = np.frombuffer(bytes(buf), dtype=np.float64)
+        bounds = np.cumsum([0] + [len(c) for c in theirs])
+        return results + [values[a:b].copy() for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    log.warning("SDF: the ray-casting child process failed; casting its rays here")
+    return results + [run(c) for c in theirs]
 
 
 def _embree_scene(vertices: np.ndarray, faces: np.ndarray):

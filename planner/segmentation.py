@@ -117,7 +117,7 @@ class SegmentationParams:
     ``lambda / sqrt(reference_faces)``; 600 was chosen on the generated data
     set, seed 0, with ``bench/segmentation_gt.py``); ``smoothing_scale``: the
     default mode's SDF smoothing scale as a fraction of ``sqrt(surface area)``;
-    ``workers``: ray-casting threads.
+    ``workers``: ray-casting processes (:func:`planner.sdf.compute_sdf`).
     """
 
     clusters: int = 5

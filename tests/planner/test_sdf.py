@@ -158,3 +158,34 @@ def test_bad_arrays_raise_clear_errors():
         sdf.compute_sdf(np.zeros((3, 3)), np.array([[0, 1, 5]]))
     with pytest.raises(ValueError, match="triangles"):
         sdf.compute_sdf(np.zeros((4, 3)), np.array([[0, 1, 2, 3]]))
+
+
+@pytest.mark.skipif(not sdf._can_fork(), reason="fork-based split only on Linux")
+def test_split_over_a_forked_process_gives_the_serial_result_and_survives_a_failing_child():
+    import os
+
+    chunks = [np.arange(i, i + 5) for i in range(0, 40, 5)]
+
+    def run(c):
+        return np.sqrt(c.astype(np.float64))
+
+    want = [run(c) for c in chunks]
+    got = sdf._run_split(run, chunks[:3], chunks[3:], timeout=30.0)
+    assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
+    parent = os.getpid()
+
+    def fails_in_child(c):
+        if os.getpid() != parent:
+            raise RuntimeError("child")
+        return run(c)
+
+    got = sdf._run_split(fails_in_child, chunks[:4], chunks[4:], timeout=30.0)
+    assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
+
+
+def test_sdf_is_the_same_with_one_or_two_workers():
+    m = _cylinder(subdiv=3)  # > fork_rays rays: two workers split over a forked process
+    assert len(m.faces) * 25 >= sdf.TOL.fork_rays
+    one = sdf.compute_sdf(m.vertices, m.faces, workers=1)
+    two = sdf.compute_sdf(m.vertices, m.faces, workers=2)
+    np.testing.assert_array_equal(one, two)
