@@ -60,7 +60,8 @@ class Tolerances:
     ``batch_rays``: rays cast per Embree call (bounds temporary memory).
     ``fork_rays``: with two workers, meshes with at least this many rays cast
     half of them in a forked process (embreex holds the GIL, so threads do not
-    help); ``fork_timeout``: seconds to wait for it before casting its rays here.
+    help); ``fork_timeout``: the longest wait for it (seconds) before casting its
+    rays here.
     """
 
     ray_offset: float = 1e-5
@@ -303,9 +304,10 @@ def _run_split(run, mine: list, theirs: list, *, timeout: float) -> list[np.ndar
     child computes its chunks, sends the values through a pipe and exits with
     ``os._exit`` (no cleanup handlers run twice); the parent computes its own
     chunks meanwhile. If the child fails, sends a short answer or gives no
-    answer within ``timeout`` seconds (a lock held by another thread at fork
-    time, for one), it is killed and the parent computes ``theirs`` itself, so
-    the result never depends on the child.
+    answer within four times the parent's own time (at least 2 s, at most
+    ``timeout`` seconds; a lock held by another thread at fork time, for one),
+    it is killed and the parent computes ``theirs`` itself, so the result never
+    depends on the child.
     """
     import select
     import signal
@@ -326,9 +328,12 @@ def _run_split(run, mine: list, theirs: list, *, timeout: float) -> list[np.ndar
             os._exit(status)
     os.close(w_fd)
     try:
+        start = time.monotonic()
         results = [run(c) for c in mine]
+        own = time.monotonic() - start
         buf = bytearray()
-        deadline = time.monotonic() + timeout
+        # the child has as much work: wait a few times as long, at most `timeout`
+        deadline = time.monotonic() + min(timeout, max(2.0, 4.0 * own))
         while len(buf) < expect:
             ready, _, _ = select.select([r_fd], [], [], max(0.0, deadline - time.monotonic()))
             if not ready:
@@ -337,6 +342,10 @@ def _run_split(run, mine: list, theirs: list, *, timeout: float) -> list[np.ndar
             if not block:
                 break
             buf += block
+    except BaseException:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        raise
     finally:
         os.close(r_fd)
     if len(buf) < expect:
