@@ -849,8 +849,13 @@ def merged_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     first of each group of equal vertices), so that STL-like vertex soups get
     their face adjacency.
     """
-    _, first, inv = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
-    return first[inv.reshape(-1)][faces]
+    # a stable lexicographic sort puts equal vertices together, lowest index first
+    order = np.lexsort(np.asarray(vertices).T[::-1])
+    sv = vertices[order]
+    start = np.r_[True, np.any(sv[1:] != sv[:-1], axis=1)]
+    rep = np.empty(len(vertices), dtype=np.int64)
+    rep[order] = order[start][np.cumsum(start) - 1]
+    return rep[faces]
 
 
 def refine(vertices: np.ndarray, faces: np.ndarray, min_faces: int, max_levels: int = 3):

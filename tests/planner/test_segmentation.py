@@ -347,3 +347,9 @@ def test_cgal_compatible_segments_match_cgal_reference(tmp_path):
     ours = seg.segment_mesh(v, f, seg.SegmentationParams(cgal_compatible=True))
     assert ours.n_segments == ref["n_segments"]
     assert rand_index(ours.segment, np.asarray(ref["segment"])) >= 0.99
+
+
+def test_merged_faces_join_equal_vertices_to_the_first_of_them():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [-0.0, 0, 0]])
+    f = np.array([[0, 1, 2], [3, 5, 4], [6, 3, 4]])
+    assert seg.merged_faces(v.astype(float), f).tolist() == [[0, 1, 2], [1, 5, 2], [0, 1, 2]]
