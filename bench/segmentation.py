@@ -5,8 +5,8 @@
 Builds cgal-ref with the shared build.sh, makes each hammer with the shared
 make_hammer.py, runs cgal_sdf_seg and both modes of ``segment_mesh`` on the
 same file and prints per-mesh times (best of ``--repeat``), the CGAL / project
-time ratio (wall clock, and CPU time of all threads), the per-face Pearson r
-of the raw SDF and the Rand index of the segmentations. The stage times in
+time ratio (wall clock, and CPU time of all threads and child processes), the
+per-face Pearson r of the raw SDF and the Rand index of the segmentations. The stage times in
 brackets are those of the fastest run (they add up to its total), and the
 load average is printed with every mesh, since the ratio means little on a busy
 machine.
@@ -34,6 +34,12 @@ from planner import segmentation as seg  # noqa: E402
 def shared() -> Path:
     env = os.environ.get("PARTGRASP_SHARED")
     return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared"
+
+
+def children_cpu() -> float:
+    """CPU seconds (user + system) of this process's waited-for children so far."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def main() -> None:
@@ -79,9 +85,11 @@ def main() -> None:
                 p = seg.SegmentationParams(cgal_compatible=cgal)
                 best, best_cpu, s, stages = None, None, None, None
                 for _ in range(a.repeat):
-                    t, c = time.perf_counter(), time.process_time()
+                    t, c, k = time.perf_counter(), time.process_time(), children_cpu()
                     s = seg.segment_mesh(v, f, p)
-                    dt, dc = time.perf_counter() - t, time.process_time() - c
+                    dt = time.perf_counter() - t
+                    # the SDF casts half of the rays in a forked process: count its CPU too
+                    dc = time.process_time() - c + children_cpu() - k
                     if best is None or dt < best:
                         best, stages = dt, s.time_s  # stage times of the fastest run
                     best_cpu = dc if best_cpu is None else min(best_cpu, dc)
