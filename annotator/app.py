@@ -4,8 +4,10 @@
 for every client that connects, builds the views (labelling, category,
 grasps, transfer, plots, jobs) in that client's own GUI and scene, so tutors
 working at the same time each see their own object. A "View" button group at
-the top switches between them. All data goes through the store, so a reload
-or a restarted server shows exactly what was saved.
+the top switches between them. Only the labelling view is built on connect,
+its object sent before its GUI (what a tutor waits for on opening the page);
+each other view is built the first time it is shown. All data goes through
+the store, so a reload or a restarted server shows exactly what was saved.
 """
 
 from __future__ import annotations
