@@ -953,11 +953,13 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
 
     t = time.perf_counter()
     adjacency, shared = sdf_mod.face_adjacency(f, return_edges=True)
-    area, edge_len, cdist = _edge_geometry(v, f, adjacency, shared)
-    total_area = float(area.sum())
-    if cgal:
+    if cgal:  # CGAL's weights ignore areas and lengths
+        area = edge_len = cdist = None
+        total_area = 0.0
         smoothed, normalized = sdf_mod.postprocess_sdf(raw, adjacency)
     else:
+        area, edge_len, cdist = _edge_geometry(v, f, adjacency, shared)
+        total_area = float(area.sum())
         filled = sdf_mod.fill_missing(raw, adjacency)
         sigma = params.smoothing_scale * math.sqrt(total_area)
         smoothed = sdf_mod.diffuse(
