@@ -197,6 +197,58 @@ def log_normalize(values: np.ndarray, alpha: float = LOG_NORMALIZATION_ALPHA) ->
     return np.log(np.asarray(values, dtype=np.float64) * alpha + 1.0) / math.log(alpha + 1.0)
 
 
+def kmeans_plusplus_1d(x: np.ndarray, k: int, *, seed: int) -> np.ndarray:
+    """Greedy k-means++ seeds of 1-D values, draw for draw scikit-learn's ``kmeans_plusplus``.
+
+    The same ``RandomState(seed)`` draws and the same arithmetic (squared
+    distances as ``-2 c x + c^2 + x^2``, ``2 + log k`` candidates per centre,
+    the one lowering the potential most kept), so the seeds are those of
+    ``sklearn.cluster.kmeans_plusplus(x[:, None], k, random_state=seed)``
+    without importing scikit-learn, whose import alone takes longer than a
+    segmentation.
+
+    Parameters
+    ----------
+    x : (n,) float64
+      Values, ``n >= k``.
+
+    Returns
+    -------
+    centres : (k,) float64
+      In the order they were chosen.
+    """
+    rs = np.random.RandomState(seed)
+    X = np.asarray(x, dtype=np.float64)[:, None]
+    n = len(X)
+    weight = np.ones(n)
+    x_sq = np.einsum("ij,ij->i", X, X)
+    trials = 2 + int(np.log(k))
+
+    def sq_dist(c):  # (t, 1) candidates -> (t, n), as sklearn's _euclidean_distances
+        d = -2 * (c @ X.T)
+        d += np.einsum("ij,ij->i", c, c)[:, None]
+        d += x_sq[None, :]
+        return np.maximum(d, 0.0, out=d)
+
+    centres = np.empty(k)
+    first = rs.choice(n, p=weight / weight.sum())
+    centres[0] = X[first, 0]
+    closest = sq_dist(X[[first]])
+    potential = closest @ weight
+    for c in range(1, k):
+        draws = rs.uniform(size=trials) * potential
+        cand = np.searchsorted(np.cumsum(weight * closest), draws)
+        np.clip(cand, None, closest.size - 1, out=cand)
+        d = sq_dist(X[cand])
+        np.minimum(closest, d, out=d)
+        pot = d @ weight.reshape(-1, 1)
+        best = np.argmin(pot)
+        potential = pot[best]
+        closest = d[best]
+        centres[c] = X[cand[best], 0]
+    return centres
+
+
 def _kmeans_centres(x: np.ndarray, k: int, *, seed: int, n_init: int, tol: Tolerances):
     """1-D k-means: scikit-learn's k-means++ seeding, then Lloyd steps as CGAL runs them.
 
@@ -204,23 +256,20 @@ def _kmeans_centres(x: np.ndarray, k: int, *, seed: int, n_init: int, tol: Toler
     ``kmeans_iterations``; with ``n_init > 1`` the start with the lowest
     within-cluster sum of squares wins. Returns sorted centres, (k,) float64.
     """
-    from sklearn.cluster import kmeans_plusplus
-
     rng = np.random.default_rng(seed)
     best, best_err = None, np.inf
     for _ in range(n_init):
-        c, _ = kmeans_plusplus(x[:, None], k, random_state=int(rng.integers(2**31 - 1)))
-        c = np.sort(c.ravel())
+        c = np.sort(kmeans_plusplus_1d(x, k, seed=int(rng.integers(2**31 - 1))))
         assign = None
         for _ in range(tol.kmeans_iterations):
-            new = np.argmin(np.abs(x[:, None] - c[None, :]), axis=1)
+            new = nearest_centre(x, c)
             if assign is not None and np.array_equal(new, assign):
                 break
             assign = new
             cnt = np.bincount(assign, minlength=k)
             sums = np.bincount(assign, x, minlength=k)
             c = np.where(cnt > 0, sums / np.maximum(cnt, 1), c)
-        err = float(np.sum((x - c[np.argmin(np.abs(x[:, None] - c[None, :]), axis=1)]) ** 2))
+        err = float(np.sum((x - c[nearest_centre(x, c)]) ** 2))
         if err < best_err:
             best, best_err = np.sort(c), err
     return best
