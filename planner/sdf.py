@@ -789,8 +789,9 @@ def diffuse(
     # SPD and diagonally dominant: Jacobi-preconditioned CG. A smoothing needs no
     # tight solve; slivers make the system stiff, so the iteration count is capped
     # and the last iterate (a smoothed field already) is used if the cap is hit.
-    precond = sp.diags(1.0 / (m + tau * deg))
-    sol, info = spla.cg(system, rhs, x0=v, rtol=1e-4, maxiter=400, M=precond)
+    inv_diag = 1.0 / (m + tau * deg)
+    precond = spla.LinearOperator((n, n), matvec=lambda x: inv_diag * x.ravel(), dtype=np.float64)
+    sol, info = spla.cg(system.tocsr(), rhs, x0=v, rtol=1e-4, maxiter=400, M=precond)
     if info < 0:
         log.warning("SDF diffusion: CG broke down (info=%d); using a direct solve", info)
         sol = spla.spsolve(system.tocsc(), rhs)
