@@ -207,3 +207,27 @@ def test_start_annotator_reports_the_real_port_and_keeps_tutor_part_names(store_
         again.stop()
     args = build_parser().parse_args(["ui", "--port", "0", "--host", "127.0.0.1"])
     assert args.func is cmd_ui and args.port == 0
+
+
+def test_a_connect_builds_only_the_labelling_view_and_sends_its_object_before_any_gui(env):
+    app, client = env
+    order = []
+
+    class SpyGui:  # records the GUI calls, in order with the object being sent
+        def __getattr__(self, name):
+            attr = getattr(client.server_gui, name)
+            if name.startswith(("add_", "configure_")):
+                order.append(name)
+            return attr
+
+    client.server_gui, client.gui = client.gui, SpyGui()
+    app.listen("object_sent", lambda cid, oid: order.append(("object", oid)))
+    app._on_connect(client)
+    cv = app.clients[client.client_id]
+    first = next(o for c in app.store.list_categories() for o in app.store.list_objects(c.name))
+    assert order[0] == ("object", first.id)
+    assert len(order) > 10  # the GUI came after it
+    assert list(cv.views) == ["Label"] and cv.views["Label"].folder.visible
+    app.show_view(client.client_id, "Grasps")  # built when first shown
+    assert list(cv.views) == ["Label", "Grasps"] and cv.active == "Grasps"
+    assert not cv.views["Label"].folder.visible and cv.views["Grasps"].folder.visible
