@@ -26,13 +26,16 @@ Two modes (:class:`SegmentationParams`):
   (:func:`alpha_expansion_cgal`). It reproduces cgal-ref's clusters face for
   face.
 - the default, area- and length-weighted mode gives the same energy whatever
-  the triangulation and minimises it properly (scikit-learn's mixture, gco's
-  converged alpha expansion): coarse meshes are first subdivided for the SDF (results
-  go back to the input faces), the SDF is smoothed by a metric diffusion, the
-  mixture is fitted to an area-proportional sample of faces, a face's data
-  term is multiplied by its area and an edge's smoothness term by its length,
-  both relative to a reference mesh of ``reference_faces`` equal triangles of
-  the same surface area (600 by default, tuned on the generated data set).
+  the triangulation and minimises it properly (a mixture fitted by EM to
+  convergence, gco's converged alpha expansion): coarse meshes are first
+  subdivided for the SDF (results go back to the input faces), the SDF is
+  smoothed by a metric diffusion, the mixture is fitted to an area-proportional
+  sample of faces, a face's data term is multiplied by its area and an edge's
+  smoothness term by its length, both relative to a reference mesh of
+  ``reference_faces`` equal triangles of the same surface area (600 by default,
+  tuned on the generated data set). Because that energy does not depend on the
+  triangulation, fine meshes are cut on face clusters first and then only on a
+  band around the clusters' cut (:func:`alpha_expansion_two_level`).
 
 Face ``i`` is row ``i`` of the input ``faces`` in every output array.
 """
