@@ -60,8 +60,9 @@ class Tolerances:
     ``batch_rays``: rays cast per Embree call (bounds temporary memory).
     ``fork_rays``: with two workers, meshes with at least this many rays cast
     half of them in a forked process (embreex holds the GIL, so threads do not
-    help); ``fork_timeout``: the longest wait for it (seconds) before casting its
-    rays here.
+    help); ``fork_faces``: likewise, the bilateral smoothing of meshes with at
+    least this many faces; ``fork_timeout``: the longest wait for such a process
+    (seconds) before doing its share here.
     """
 
     ray_offset: float = 1e-5
@@ -70,6 +71,7 @@ class Tolerances:
     mad_factor: float = 1.5
     batch_rays: int = 1 << 18
     fork_rays: int = 1 << 18
+    fork_faces: int = 20000
     fork_timeout: float = 60.0
 
 
@@ -564,8 +566,11 @@ def ring_neighbourhoods(n: int, adjacency: np.ndarray, window: int):
     return np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr)), cols, ring
 
 
-def _ring_csr(n: int, a: np.ndarray, window: int):
-    """:func:`ring_neighbourhoods` as CSR rows: ``(indptr (n+1,), cols (P,), ring (P,))``.
+def _ring_csr(n: int, a: np.ndarray, window: int, rows: slice | None = None):
+    """:func:`ring_neighbourhoods` as CSR rows: ``(indptr, cols (P,), ring (P,))``.
+
+    ``rows``: only these faces' windows (a slice of face indices; ``indptr``
+    then has one entry per face of the slice, plus one).
 
     Entry ``(i, j)`` of ``(I + eps A)^window`` (``A`` the face graph) is
     ``sum_m C(window, m) eps^m (A^m)_ij``, whose leading term is ``eps^d`` times
@@ -582,10 +587,14 @@ def _ring_csr(n: int, a: np.ndarray, window: int):
     spread = max(math.comb(window, m) * float(degree) ** m for m in range(window + 1))
     digits = math.ceil(math.log10(spread)) + 2
     if window * digits > 280:  # eps^window would underflow
-        rows, cols, ring = _ring_neighbourhoods_by_level(n, a, window)
-        order = np.lexsort((cols, rows))
-        indptr = np.r_[0, np.cumsum(np.bincount(rows, minlength=n))]
-        return indptr, cols[order], ring[order]
+        r_all, cols, ring = _ring_neighbourhoods_by_level(n, a, window)
+        order = np.lexsort((cols, r_all))
+        indptr = np.r_[0, np.cumsum(np.bincount(r_all, minlength=n))]
+        cols, ring = cols[order], ring[order]
+        if rows is None:
+            return indptr, cols, ring
+        lo, hi = indptr[rows.start], indptr[rows.stop]
+        return indptr[rows.start : rows.stop + 1] - lo, cols[lo:hi], ring[lo:hi]
     eps = 10.0**-digits
     step = sp.csr_matrix(
         (
@@ -595,11 +604,11 @@ def _ring_csr(n: int, a: np.ndarray, window: int):
         shape=(n, n),
     )
     step.sum_duplicates()
-    power = step
+    power = step if rows is None else step[rows]
     for _ in range(window - 1):
         power = power @ step
     if window == 0:
-        power = sp.identity(n, dtype=np.float64, format="csr")
+        power = sp.identity(n, dtype=np.float64, format="csr")[rows or slice(None)]
     # entry = m 2^e with m in [0.5, 1), so -e log10(2) lies in [digits (d - 1) + 1.7,
     # digits d): less 1, over digits, it lies strictly between d - 1 and d
     _, e = np.frexp(power.data)
@@ -637,6 +646,8 @@ def bilateral_smooth(
     *,
     window: int | None = None,
     weights: np.ndarray | None = None,
+    workers: int | None = None,
+    tol: Tolerances = TOL,
 ) -> np.ndarray:
     """CGAL's ``Bilateral_filtering`` of per-face values over edge-ring windows.
 
@@ -656,6 +667,9 @@ def bilateral_smooth(
       Rings; default :func:`window_size` of ``F``.
     weights : (F,) float64, optional
       Extra per-face weight of each neighbour (e.g. face area); CGAL uses none.
+    workers : int, optional
+      With 2 or more, meshes of at least ``tol.fork_faces`` faces smooth half of
+      the faces in a forked process on Linux; the result does not depend on it.
 
     Returns
     -------
@@ -665,24 +679,36 @@ def bilateral_smooth(
     n = len(v)
     if window is None:
         window = window_size(n)
-    indptr, cols, ring = _ring_csr(n, np.asarray(adjacency, dtype=np.int64).reshape(-1, 2), window)
-    cnt = np.diff(indptr)
-    start = indptr[:-1]  # every face is in its own window: no empty row
-    vc = v[cols]
-    diff = vc - np.repeat(v, cnt)
-    sq = diff * diff
-    dev = np.sqrt(np.add.reduceat(sq, start) / cnt)
-    sigma_r = 1.5 * dev
-    # -1 / (2 sigma_r^2) per face; faces with a uniform window keep their value
-    gain = np.where(dev > 0, -0.5 / np.where(dev > 0, sigma_r, 1.0) ** 2, 0.0)
-    sigma_s = window / 2.0
-    spatial = np.exp(-0.5 * (np.arange(window + 1) / sigma_s) ** 2)  # per ring distance
-    w = np.exp(sq * np.repeat(gain, cnt)) * spatial[ring]
-    if weights is not None:
-        w = w * np.asarray(weights, dtype=np.float64)[cols]
-    num = np.add.reduceat(w * vc, start)
-    den = np.add.reduceat(w, start)
-    return np.where(dev > 0, num / np.where(den > 0, den, 1.0), v)
+    a = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
+    spatial = np.exp(-0.5 * (np.arange(window + 1) / (window / 2.0)) ** 2)  # per ring distance
+    wts = None if weights is None else np.asarray(weights, dtype=np.float64)
+
+    def smooth(chunk: np.ndarray) -> np.ndarray:  # the faces of a contiguous index range
+        rows = slice(int(chunk[0]), int(chunk[-1]) + 1)
+        indptr, cols, ring = _ring_csr(n, a, window, rows)
+        cnt = np.diff(indptr)
+        start = indptr[:-1]  # every face is in its own window: no empty row
+        vi = v[rows]
+        vc = v[cols]
+        diff = vc - np.repeat(vi, cnt)
+        sq = diff * diff
+        dev = np.sqrt(np.add.reduceat(sq, start) / cnt)
+        sigma_r = 1.5 * dev
+        # -1 / (2 sigma_r^2) per face; faces with a uniform window keep their value
+        gain = np.where(dev > 0, -0.5 / np.where(dev > 0, sigma_r, 1.0) ** 2, 0.0)
+        w = np.exp(sq * np.repeat(gain, cnt)) * spatial[ring]
+        if wts is not None:
+            w = w * wts[cols]
+        num = np.add.reduceat(w * vc, start)
+        den = np.add.reduceat(w, start)
+        return np.where(dev > 0, num / np.where(den > 0, den, 1.0), vi)
+
+    n_workers = workers if workers is not None else min(2, os.cpu_count() or 1)
+    if n_workers > 1 and n >= tol.fork_faces and _can_fork():
+        # half of the windows in a forked process (scipy's products hold the GIL)
+        first, second = np.array_split(np.arange(n), 2)
+        return np.concatenate(_run_split(smooth, [first], [second], timeout=tol.fork_timeout))
+    return smooth(np.arange(n))
 
 
 def linear_normalize(values: np.ndarray) -> np.ndarray:
@@ -701,6 +727,7 @@ def postprocess_sdf(
     *,
     weights: np.ndarray | None = None,
     window: int | None = None,
+    workers: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """CGAL's ``sdf_values_postprocessing``: fill, bilateral smoothing, normalisation.
 
@@ -714,6 +741,8 @@ def postprocess_sdf(
       Per-face weights for the smoothing (face areas in the area-weighted mode).
     window : int, optional
       Smoothing window in rings (default from the face count, as CGAL).
+    workers : int, optional
+      Processes for the smoothing (:func:`bilateral_smooth`).
 
     Returns
     -------
@@ -723,7 +752,7 @@ def postprocess_sdf(
       ``sdf`` linearly mapped to [0, 1].
     """
     filled = fill_missing(sdf_raw, adjacency)
-    smoothed = bilateral_smooth(filled, adjacency, window=window, weights=weights)
+    smoothed = bilateral_smooth(filled, adjacency, window=window, weights=weights, workers=workers)
     return smoothed, linear_normalize(smoothed)
 
 

@@ -1008,7 +1008,7 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
     if cgal:  # CGAL's weights ignore areas and lengths
         area = edge_len = cdist = None
         total_area = 0.0
-        smoothed, normalized = sdf_mod.postprocess_sdf(raw, adjacency)
+        smoothed, normalized = sdf_mod.postprocess_sdf(raw, adjacency, workers=params.workers)
     else:
         area, edge_len, cdist = _edge_geometry(v, f, adjacency, shared)
         total_area = float(area.sum())

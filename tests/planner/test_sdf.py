@@ -189,3 +189,30 @@ def test_sdf_is_the_same_with_one_or_two_workers():
     one = sdf.compute_sdf(m.vertices, m.faces, workers=1)
     two = sdf.compute_sdf(m.vertices, m.faces, workers=2)
     np.testing.assert_array_equal(one, two)
+
+
+def test_bilateral_smooth_split_over_a_forked_process_gives_the_same_values():
+    import dataclasses
+
+    m = _cylinder(sections=24, subdiv=1)
+    adj = sdf.face_adjacency(m.faces)
+    vals = np.random.default_rng(2).random(len(m.faces))
+    one = sdf.bilateral_smooth(vals, adj, window=3, workers=1)
+    tol = dataclasses.replace(sdf.TOL, fork_faces=10)
+    two = sdf.bilateral_smooth(vals, adj, window=3, workers=2, tol=tol)
+    np.testing.assert_array_equal(one, two)
+    assert np.std(one) < np.std(vals)  # it smooths
+
+
+@pytest.mark.parametrize("window", [3, 40])
+def test_ring_windows_of_a_range_of_faces_are_those_rows(window):
+    m = _cylinder(sections=12)
+    adj = sdf.face_adjacency(m.faces)
+    n = len(m.faces)
+    rows, cols, ring = sdf.ring_neighbourhoods(n, adj, window)
+    indptr, c2, r2 = sdf._ring_csr(n, adj, window, slice(10, 30))
+    sel = (rows >= 10) & (rows < 30)
+    r_of = np.repeat(np.arange(10, 30), np.diff(indptr))
+    got = sorted(zip(r_of.tolist(), c2.tolist(), r2.tolist(), strict=True))
+    want = sorted(zip(rows[sel].tolist(), cols[sel].tolist(), ring[sel].tolist(), strict=True))
+    assert got == want
