@@ -12,7 +12,13 @@ from __future__ import annotations
 import numpy as np
 
 from annotator.proposal import segment_features
-from annotator.scene import SegmentedMesh, frame_camera, legend_html, segment_colors
+from annotator.scene import (
+    SegmentedMesh,
+    closed_outward,
+    frame_camera,
+    legend_html,
+    segment_colors,
+)
 
 Z_OUTLIER = 0.25
 """Flag a part whose relative height differs from the category median by more."""
@@ -64,7 +70,7 @@ class CategoryView:
                                  on_click=lambda _k, _e, oid=obj.id: self.open_in_labelling(oid))
             if seg is None:
                 mesh.show(v, f, np.zeros(len(f), dtype=np.int32), 1,
-                          segment_colors([None], vocab))
+                          segment_colors([None], vocab), closed=closed_outward(v, f))
                 rows.append({"object": obj.name, "status": obj.status, "parts": {}})
             else:
                 parts = self.store.list_parts(seg.id)
@@ -72,7 +78,8 @@ class CategoryView:
                 for p in parts:
                     for s in p.segment_ids:
                         names[s] = p.name
-                mesh.show(v, f, seg.face_segment, seg.n_segments, segment_colors(names, vocab))
+                mesh.show(v, f, seg.face_segment, seg.n_segments, segment_colors(names, vocab),
+                          closed=closed_outward(v, f))
                 part_seg = np.full(seg.n_segments, len(parts), dtype=np.int64)
                 for i, p in enumerate(parts):
                     part_seg[list(p.segment_ids)] = i

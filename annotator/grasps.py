@@ -30,6 +30,7 @@ import numpy as np
 
 from annotator.scene import (
     SegmentedMesh,
+    closed_outward,
     colorbar_html,
     frame_camera,
     segment_colors,
@@ -258,12 +259,14 @@ class GraspView:
         v, f = self.store.object_mesh(oid)
         seg = self.store.current_segmentation(oid)
         vocab = self.store.get_category(obj.category).part_names
+        closed = closed_outward(v, f)
         if seg is None:
             self.object_mesh.show(v, f, np.zeros(len(f), np.int32), 1,
-                                  segment_colors([None], vocab))
+                                  segment_colors([None], vocab), closed=closed)
         else:
             self.object_mesh.show(v, f, seg.face_segment, seg.n_segments,
-                                  segment_colors(_part_names(self.store, seg), vocab))
+                                  segment_colors(_part_names(self.store, seg), vocab),
+                                  closed=closed)
         self.object_mesh.set_visible(self.visible)
         if self.visible:
             frame_camera(self.client, v.min(axis=0) - 0.05, v.max(axis=0) + 0.05)

@@ -156,10 +156,11 @@ class SegmentedMesh:
              n_segments: int, colors: np.ndarray, *, closed: bool = False) -> None:
         """Draw (or redraw in place) the segments with ``colors`` (n_segments, 3) uint8.
 
-        ``closed``: the mesh is :func:`closed_outward`, so back faces are culled.
+        ``closed``: the mesh is :func:`closed_outward`, so back faces are culled
+        (unless the mesh is see-through, when they show through the front).
         """
         pieces = split_by_segment(vertices, faces, np.asarray(face_segment), n_segments)
-        side = "front" if closed else "double"
+        side = "front" if closed and self.opacity is None else "double"
         with self.server.atomic():
             for k, (v, f) in enumerate(pieces):
                 if k < len(self.handles):

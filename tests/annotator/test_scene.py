@@ -37,3 +37,25 @@ def test_closed_outward_only_for_closed_consistently_outward_surfaces():
     sphere = trimesh.creation.icosphere(subdivisions=3)
     assert closed_outward(sphere.vertices, sphere.faces)
     assert not closed_outward(v, np.zeros((0, 3), dtype=np.int64))
+
+
+def test_segmented_mesh_culls_back_faces_only_when_closed_and_opaque():
+    import viser
+
+    from annotator.scene import SegmentedMesh
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        box = trimesh.creation.box()
+        seg = np.arange(len(box.faces)) % 2
+        colours = np.array([[200, 0, 0], [0, 0, 200]], dtype=np.uint8)
+        opaque = SegmentedMesh(server, server.scene, "/opaque")
+        opaque.show(box.vertices, box.faces, seg, 2, colours, closed=True)
+        assert [h.side for h in opaque.handles] == ["front", "front"]
+        opaque.show(box.vertices, box.faces, seg, 2, colours)  # in place, e.g. an open scan
+        assert [h.side for h in opaque.handles] == ["double", "double"]
+        glass = SegmentedMesh(server, server.scene, "/glass", opacity=0.5)
+        glass.show(box.vertices, box.faces, seg, 2, colours, closed=True)
+        assert [h.side for h in glass.handles] == ["double", "double"]  # backs show through
+    finally:
+        server.stop()
