@@ -316,7 +316,13 @@ def _run_split(run, mine: list, theirs: list, *, timeout: float) -> list[np.ndar
 
     expect = sum(len(c) for c in theirs) * 8
     r_fd, w_fd = os.pipe()
-    pid = os.fork()
+    try:
+        pid = os.fork()
+    except OSError as e:  # no fork allowed here (process limits, sandboxes)
+        os.close(r_fd)
+        os.close(w_fd)
+        log.info("SDF: cannot fork (%s); one process", e)
+        return [run(c) for c in mine + theirs]
     if pid == 0:  # child: no logging, no imports, only numpy and the scene
         status = 1
         try:

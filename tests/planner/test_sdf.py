@@ -216,3 +216,15 @@ def test_ring_windows_of_a_range_of_faces_are_those_rows(window):
     got = sorted(zip(r_of.tolist(), c2.tolist(), r2.tolist(), strict=True))
     want = sorted(zip(rows[sel].tolist(), cols[sel].tolist(), ring[sel].tolist(), strict=True))
     assert got == want
+
+
+def test_split_without_fork_runs_everything_here(monkeypatch):
+    import os
+
+    def no_fork():
+        raise OSError("fork not allowed")
+
+    monkeypatch.setattr(os, "fork", no_fork)
+    chunks = [np.arange(i, i + 4) for i in range(0, 16, 4)]
+    got = sdf._run_split(lambda c: c * 2.0, chunks[:2], chunks[2:], timeout=5.0)
+    assert [g.tolist() for g in got] == [(c * 2.0).tolist() for c in chunks]
