@@ -56,6 +56,10 @@ if sys.path and Path(sys.path[0]).resolve() == ROOT / "bench":
     sys.path[0] = str(ROOT)
 
 
+GOAL_MS = 20.0
+"""Template queries p99 under this at 50 clients (issue 7): the share above it is printed."""
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -322,7 +326,8 @@ def _report(name: str, rows: np.ndarray, wall: float, clients: int, mode: str,
     busy, steal = 100 * (1 - ticks[1] / total), 100 * ticks[2] / total
     pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
     print(f"{name:<26} {mode:<11} {clients:>3} cl {len(lat):>5} req "
-          f"p50 {pct(lat, 50):7.2f} p99 {pct(lat, 99):7.2f} max {lat.max():7.2f} ms | "
+          f"p50 {pct(lat, 50):7.2f} p99 {pct(lat, 99):7.2f} max {lat.max():7.2f} ms "
+          f"({100 * np.mean(lat > GOAL_MS):4.1f}% > {GOAL_MS:g}) | "
           f"server p50 {pct(server_ms, 50):5.2f} p99 {pct(server_ms, 99):6.2f} "
           f"max {np.nanmax(server_ms):6.2f} ms | gen lag p99 {pct(gen_lag, 99):5.2f} ms | "
           f"{len(lat) / wall:6.1f} req/s, server cpu {server_cpu_s / len(lat) * 1e3:5.2f} ms/req "
@@ -398,7 +403,8 @@ def main(argv: list[str] | None = None) -> int:
                 probe.join(timeout=30)
                 print(f"{'':26} ideal server beside it (0.5 ms of CPU per tick, 100/s): "
                       f"p50 {np.percentile(ideal, 50):.2f} p99 {np.percentile(ideal, 99):.2f} "
-                      f"max {ideal.max():.2f} ms", flush=True)
+                      f"max {ideal.max():.2f} ms ({100 * np.mean(ideal > GOAL_MS):.1f}% > "
+                      f"{GOAL_MS:g})", flush=True)
 
         modes = {m.strip() for m in args.modes.split(",")}
         endpoints = [("GET /templates", templates), ("POST /transfer primitives", transfer)]
