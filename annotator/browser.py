@@ -8,6 +8,7 @@ takes screenshots until two in a row are identical.
 
 from __future__ import annotations
 
+import shutil
 import tempfile
 import threading
 import time
@@ -62,6 +63,8 @@ class Browser:
             self._ctx.close()
         if self._pw is not None:
             self._pw.stop()
+        if self.profile_dir is not None:  # a few MB per run otherwise left in /tmp
+            shutil.rmtree(self.profile_dir, ignore_errors=True)
 
     def open(self, timeout_s: float = 60.0) -> float:
         """Load the page and wait until the client's views are built; return the seconds."""
