@@ -1,6 +1,6 @@
 """Time the project's SDF segmentation against CGAL's (cgal-ref) on the same hammers.
 
-    python bench/segmentation.py [--faces 10000 50000] [--repeat 3]
+    python bench/segmentation.py [--faces 10000 50000] [--repeat 3] [--workers N]
 
 Builds cgal-ref with the shared build.sh, makes each hammer with the shared
 make_hammer.py, runs cgal_sdf_seg and both modes of ``segment_mesh`` on the
@@ -48,6 +48,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--faces", type=int, nargs="+", default=[10000, 50000])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument(
+        "--workers", type=int, default=None,
+        help="processes for rays and smoothing (default 2; 1: no forked process)",
+    )
     a = ap.parse_args()
     ref = shared() / "tools" / "cgal-ref"
     exe = subprocess.run(["sh", str(ref / "build.sh")], capture_output=True, text=True, check=True)
@@ -82,7 +86,7 @@ def main() -> None:
                 f"{r['n_segments']} segments"
             )
             for cgal in (True, False):
-                p = seg.SegmentationParams(cgal_compatible=cgal)
+                p = seg.SegmentationParams(cgal_compatible=cgal, workers=a.workers)
                 best, best_cpu, s, stages = None, None, None, None
                 for _ in range(a.repeat):
                     t, c, k = time.perf_counter(), time.process_time(), children_cpu()
