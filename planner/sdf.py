@@ -363,7 +363,7 @@ def _run_split(run, mine: list, theirs: list, *, timeout: float) -> list[np.ndar
         values = np.frombuffer(bytes(buf), dtype=np.float64)
         bounds = np.cumsum([0] + [len(c) for c in theirs])
         return results + [values[a:b].copy() for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-    log.warning("SDF: the ray-casting child process failed; casting its rays here")
+    log.warning("SDF: the forked child process failed; computing its share here")
     return results + [run(c) for c in theirs]
 
 
