@@ -45,6 +45,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -200,58 +201,6 @@ def log_normalize(values: np.ndarray, alpha: float = LOG_NORMALIZATION_ALPHA) ->
     return np.log(np.asarray(values, dtype=np.float64) * alpha + 1.0) / math.log(alpha + 1.0)
 
 
-def kmeans_plusplus_1d(x: np.ndarray, k: int, *, seed: int) -> np.ndarray:
-    """Greedy k-means++ seeds of 1-D values, draw for draw scikit-learn's ``kmeans_plusplus``.
-
-    The same ``RandomState(seed)`` draws and the same arithmetic (squared
-    distances as ``-2 c x + c^2 + x^2``, ``2 + log k`` candidates per centre,
-    the one lowering the potential most kept), so the seeds are those of
-    ``sklearn.cluster.kmeans_plusplus(x[:, None], k, random_state=seed)``
-    without importing scikit-learn, whose import alone takes longer than a
-    segmentation.
-
-    Parameters
-    ----------
-    x : (n,) float64
-      Values, ``n >= k``.
-
-    Returns
-    -------
-    centres : (k,) float64
-      In the order they were chosen.
-    """
-    rs = np.random.RandomState(seed)
-    X = np.asarray(x, dtype=np.float64)[:, None]
-    n = len(X)
-    weight = np.ones(n)
-    x_sq = np.einsum("ij,ij->i", X, X)
-    trials = 2 + int(np.log(k))
-
-    def sq_dist(c):  # (t, 1) candidates -> (t, n), as sklearn's _euclidean_distances
-        d = -2 * (c @ X.T)
-        d += np.einsum("ij,ij->i", c, c)[:, None]
-        d += x_sq[None, :]
-        return np.maximum(d, 0.0, out=d)
-
-    centres = np.empty(k)
-    first = rs.choice(n, p=weight / weight.sum())
-    centres[0] = X[first, 0]
-    closest = sq_dist(X[[first]])
-    potential = closest @ weight
-    for c in range(1, k):
-        draws = rs.uniform(size=trials) * potential
-        cand = np.searchsorted(np.cumsum(weight * closest), draws)
-        np.clip(cand, None, closest.size - 1, out=cand)
-        d = sq_dist(X[cand])
-        np.minimum(closest, d, out=d)
-        pot = d @ weight.reshape(-1, 1)
-        best = np.argmin(pot)
-        potential = pot[best]
-        closest = d[best]
-        centres[c] = X[cand[best], 0]
-    return centres
-
-
 def _kmeans_centres(x: np.ndarray, k: int, *, seed: int, n_init: int, tol: Tolerances):
     """1-D k-means: scikit-learn's k-means++ seeding, then Lloyd steps as CGAL runs them.
 
@@ -259,10 +208,13 @@ def _kmeans_centres(x: np.ndarray, k: int, *, seed: int, n_init: int, tol: Toler
     ``kmeans_iterations``; with ``n_init > 1`` the start with the lowest
     within-cluster sum of squares wins. Returns sorted centres, (k,) float64.
     """
+    from sklearn.cluster import kmeans_plusplus
+
     rng = np.random.default_rng(seed)
     best, best_err = None, np.inf
     for _ in range(n_init):
-        c = np.sort(kmeans_plusplus_1d(x, k, seed=int(rng.integers(2**31 - 1))))
+        c, _ = kmeans_plusplus(x[:, None], k, random_state=int(rng.integers(2**31 - 1)))
+        c = np.sort(c.ravel())
         assign = None
         for _ in range(tol.kmeans_iterations):
             new = nearest_centre(x, c)
@@ -290,8 +242,8 @@ def fit_mixture(
 
     Initialised as CGAL does (k-means centres, each component's deviation the
     RMS distance of the values nearest to it, equal mixing weights), but
-    k-means keeps the best of 4 k-means++ starts and EM (:func:`_em_1d`, the
-    iteration of scikit-learn's spherical ``GaussianMixture``) runs to convergence, on
+    k-means keeps the best of 4 k-means++ starts and EM (scikit-learn's
+    spherical ``GaussianMixture``) runs to convergence, on
     an area-proportional sample of ``fit_samples`` faces drawn with ``seed``
     when ``sample_weights`` are given. (The CGAL-compatible mode uses
     :func:`em_cgal` instead, CGAL's own arithmetic.)
@@ -311,6 +263,9 @@ def fit_mixture(
       Posterior of each component per face, components by increasing mean.
     means : (k',) float64
     """
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.mixture import GaussianMixture
+
     x = np.asarray(values, dtype=np.float64)
     k = int(min(k, len(np.unique(x))))
     if k <= 1:
@@ -330,9 +285,20 @@ def fit_mixture(
     cnt = np.bincount(nearest, minlength=k)
     var = np.bincount(nearest, d2, minlength=k) / np.maximum(cnt, 1)
     var = np.maximum(var, 1e-10)
-    mix, mean, var = _em_1d(
-        fit_x, np.full(k, 1.0 / k), centres, var, reg=1e-10, iterations=100, tol=1e-5
+    # All three starting values are given, so the responsibilities of
+    # init_params are discarded: "random_from_data" only spares the k-means
+    # that the default "kmeans" would run first (about 40 ms, same result).
+    gm = GaussianMixture(
+        n_components=k, covariance_type="spherical", weights_init=np.full(k, 1.0 / k),
+        means_init=centres[:, None], precisions_init=1.0 / var, reg_covar=1e-10,
+        random_state=seed, max_iter=100, tol=1e-5, init_params="random_from_data",
     )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        gm.fit(fit_x[:, None])
+    # The posteriors of all faces from the fitted components, (k, F) at once:
+    # cheaper than predict_proba's (F, k) validation and layout, same values.
+    mix, mean, var = gm.weights_, gm.means_.ravel(), gm.covariances_
     order = np.argsort(mean)
     mix, mean, var = mix[order], mean[order], var[order]
     proba = np.exp(_log_responsibility(x, mix, mean, var)[0]).T
@@ -349,38 +315,6 @@ def _log_responsibility(x, mix, mean, var):
     top = log_p.max(axis=0)
     log_norm = top + np.log(np.exp(log_p - top).sum(axis=0))
     return log_p - log_norm, log_norm
-
-
-def _em_1d(x, mix, mean, var, *, reg: float, iterations: int, tol: float):
-    """EM of a 1-D Gaussian mixture, as scikit-learn's ``GaussianMixture`` runs it.
-
-    Each iteration is an E-step and an M-step (variances plus ``reg``, counts
-    plus ``10 eps``); it stops when the mean log-likelihood of the E-step changed
-    by less than ``tol``, after at most ``iterations``.
-
-    Parameters
-    ----------
-    x : (n,) float64
-    mix, mean, var : (k,) float64
-      Start weights, means and variances.
-
-    Returns
-    -------
-    mix, mean, var : (k,) float64
-    """
-    eps10 = 10.0 * np.finfo(np.float64).eps
-    lower = -np.inf
-    for _ in range(iterations):
-        log_resp, log_norm = _log_responsibility(x, mix, mean, var)
-        resp = np.exp(log_resp)
-        count = resp.sum(axis=1) + eps10
-        mean = (resp @ x) / count
-        var = np.einsum("kn,kn->k", resp, (x[None, :] - mean[:, None]) ** 2) / count + reg
-        mix = count / count.sum()
-        prev, lower = lower, float(log_norm.mean())
-        if abs(lower - prev) < tol:
-            break
-    return mix, mean, var
 
 
 class CgalRandom:

@@ -353,13 +353,3 @@ def test_merged_faces_join_equal_vertices_to_the_first_of_them():
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [-0.0, 0, 0]])
     f = np.array([[0, 1, 2], [3, 5, 4], [6, 3, 4]])
     assert seg.merged_faces(v.astype(float), f).tolist() == [[0, 1, 2], [1, 5, 2], [0, 1, 2]]
-
-
-def test_kmeans_plusplus_1d_draws_what_scikit_learn_draws():
-    from sklearn.cluster import kmeans_plusplus
-
-    rng = np.random.default_rng(4)
-    x = np.r_[rng.normal(0.2, 0.03, 300), rng.normal(0.7, 0.05, 200), np.zeros(20)]
-    for k, seed in ((2, 0), (5, 7), (5, 2**31 - 2)):
-        want = kmeans_plusplus(x[:, None], k, random_state=seed)[0].ravel()
-        np.testing.assert_array_equal(seg.kmeans_plusplus_1d(x, k, seed=seed), want)
