@@ -109,7 +109,9 @@ def add_parsers(sub: Subparsers) -> None:
         sub, "demo", cmd_demo, help="run the whole offline pipeline on the generated data set",
         description=(
             "Generate the data set into the store if it is empty, segment every object and "
-            "label its parts with the category defaults, and plan grasps for every part."
+            "label its parts with the category defaults, plan grasps for every part, fit the "
+            "transferability weights over all categories if none are stored, build every "
+            "category's templates, then serve the REST API and the UI (see --no-serve)."
         ),
     )
     p.add_argument("--hand", default="panda", help="hand to plan with (default: panda)")
