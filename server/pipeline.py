@@ -491,7 +491,7 @@ def ensure_global_weights(store: Store, *, hand: str, seed: int = 0,
     if status is not None and status["status"] == "done":
         r = status["result"]
         say(f"weights: w = {[round(x, 3) for x in r['w']]}, R^2 {r['r2']:.3f} "
-            f"on {r['n_samples']} transfers")
+            f"on {r['n_samples']} grasps")
 
 
 def build_missing_templates(store: Store, *, hand: str, per_part: int, seed: int = 0,
