@@ -301,20 +301,20 @@ def fit_mixture(
     mix, mean, var = gm.weights_, gm.means_.ravel(), gm.covariances_
     order = np.argsort(mean)
     mix, mean, var = mix[order], mean[order], var[order]
-    proba = np.exp(_log_responsibility(x, mix, mean, var)[0]).T
+    proba = _posteriors(x, mix, mean, var).T
     return proba, mean
 
 
-def _log_responsibility(x, mix, mean, var):
-    """Log posterior of each 1-D Gaussian component, (k, n), and each value's log density, (n,)."""
+def _posteriors(x, mix, mean, var):
+    """Posterior of each 1-D Gaussian component for every value, (k, n) float64."""
     log_p = (
         -0.5 * (x[None, :] - mean[:, None]) ** 2 / var[:, None]
         - 0.5 * (np.log(2.0 * np.pi) + np.log(var))[:, None]
         + np.log(mix)[:, None]
     )
-    top = log_p.max(axis=0)
-    log_norm = top + np.log(np.exp(log_p - top).sum(axis=0))
-    return log_p - log_norm, log_norm
+    log_p -= log_p.max(axis=0)
+    p = np.exp(log_p)
+    return p / p.sum(axis=0)
 
 
 class CgalRandom:
