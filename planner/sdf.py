@@ -31,6 +31,8 @@ from __future__ import annotations
 import logging
 import math
 import os
+import select
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -57,21 +59,22 @@ class Tolerances:
     faces).
     ``mad_factor``: CGAL_NUMBER_OF_MAD, rays within this many median absolute
     deviations of the median are kept.
-    ``batch_rays``: rays cast per Embree call (bounds temporary memory).
-    ``fork_rays``: with two workers, meshes with at least this many rays cast
-    half of them in a forked process (embreex holds the GIL, so threads do not
-    help); ``fork_faces``: likewise, the bilateral smoothing of meshes with at
-    least this many faces; ``fork_timeout``: the longest wait for such a process
-    (seconds) before doing its share here.
+    ``batch_rays``: rays cast per Embree call (their temporaries stay in cache).
+    ``fork_rays``: with two workers, meshes with at least this many rays share
+    them with a forked process (embreex holds the GIL, so threads do not help);
+    ``fork_faces``: likewise, the bilateral smoothing of meshes with at least
+    this many faces, in ``fork_chunks`` ranges; ``fork_timeout``: the longest
+    wait for such a process (seconds) before doing its share here.
     """
 
     ray_offset: float = 1e-5
     grazing: float = 1e-9
     degenerate_area: float = 1e-14
     mad_factor: float = 1.5
-    batch_rays: int = 1 << 18
+    batch_rays: int = 1 << 16
     fork_rays: int = 1 << 18
     fork_faces: int = 20000
+    fork_chunks: int = 8
     fork_timeout: float = 60.0
 
 
@@ -176,6 +179,7 @@ def compute_sdf(
     rays: int = DEFAULT_RAYS,
     cone_angle: float = DEFAULT_CONE_ANGLE,
     workers: int | None = None,
+    meanwhile=None,
     tol: Tolerances = TOL,
 ) -> np.ndarray:
     """Raw Shape Diameter Function of every face (CGAL's ``sdf_values``, no post-processing).
@@ -194,6 +198,10 @@ def compute_sdf(
       Processes casting rays: with 2 or more, large meshes cast half of their
       rays in a forked child process on Linux (see ``Tolerances.fork_rays``);
       default ``min(2, os.cpu_count())``. The result does not depend on it.
+    meanwhile : callable, optional
+      Called once without arguments while the child casts its rays (before
+      the casting when there is no child), so that work that does not need the
+      SDF overlaps it; its result is ignored. See :func:`map_chunks`.
 
     Returns
     -------
@@ -217,10 +225,11 @@ def compute_sdf(
     out_normal[ok] = cross[ok] / dbl_area[ok, None]
     centroid = tri.mean(axis=1)
     ok_idx = np.flatnonzero(ok)
-    sdf = np.full(len(f), np.nan)
     if len(ok_idx) == 0:
         log.warning("SDF: every face is degenerate")
-        return sdf
+        if meanwhile is not None:
+            meanwhile()
+        return np.full(len(f), np.nan)
 
     samples = disk_samples(rays)
     # direction of ray r in the frame (inward normal, base1, base2); its norm
@@ -265,29 +274,25 @@ def compute_sdf(
         return robust_mean(dist, samples[:, 2], mad_factor=tol.mad_factor)
 
     n_workers = workers if workers is not None else min(2, os.cpu_count() or 1)
-    n_workers = max(1, n_workers)
-    # at least one chunk per batch_rays rays, their count a multiple of the
-    # workers so that the threads finish together
-    n_chunks = -(-len(ok_idx) * rays // tol.batch_rays)
-    n_chunks = min(len(ok_idx), -(-n_chunks // n_workers) * n_workers)
+    if len(ok_idx) * rays < tol.fork_rays:
+        n_workers = 1
+    # chunks of batch_rays rays: small enough for their temporaries to stay in
+    # cache, and for the two processes to finish together
+    n_chunks = min(len(ok_idx), -(-len(ok_idx) * rays // tol.batch_rays))
     chunks = np.array_split(ok_idx, n_chunks)
     from threadpoolctl import threadpool_limits
 
     # the products per chunk are small: BLAS threads would only contend with the rays
     with threadpool_limits(limits=1, user_api="blas"):
-        split = n_workers > 1 and len(chunks) > 1 and len(ok_idx) * rays >= tol.fork_rays
-        if split and _can_fork():
+        if n_workers > 1:
             # embreex holds the GIL while it casts, so threads cannot share the
             # rays: a forked copy of this process (scene committed, memory shared
-            # copy-on-write) casts the second half
+            # copy-on-write) casts its own share
             one = np.ones((1, 3), np.float32)
             scene.run(one, one)  # commit: build the BVH once, before the fork
-            half = len(chunks) // 2
-            results = _run_split(run, chunks[:half], chunks[half:], timeout=tol.fork_timeout)
-        else:
-            results = [run(c) for c in chunks]
-    for chunk, res in zip(chunks, results, strict=True):
-        sdf[chunk] = res
+        sdf = map_chunks(
+            run, chunks, len(f), workers=n_workers, meanwhile=meanwhile, timeout=tol.fork_timeout
+        )
     n_missing = int(np.count_nonzero(np.isnan(sdf)))
     if n_missing:
         log.info("SDF: %d of %d faces have no ray value", n_missing, len(f))
@@ -299,72 +304,112 @@ def _can_fork() -> bool:
     return sys.platform.startswith("linux") and hasattr(os, "fork")
 
 
-def _run_split(run, mine: list, theirs: list, *, timeout: float) -> list[np.ndarray]:
-    """``[run(c) for c in mine + theirs]``, the ``theirs`` part in a forked child process.
+def map_chunks(
+    run,
+    chunks: list[np.ndarray],
+    size: int,
+    *,
+    workers: int = 1,
+    meanwhile=None,
+    timeout: float = TOL.fork_timeout,
+) -> np.ndarray:
+    """``out[c] = run(c)`` for every index chunk ``c``, with a forked helper when ``workers > 1``.
 
-    ``run`` maps an index chunk to a float64 vector of the same length. The
-    child computes its chunks, sends the values through a pipe and exits with
-    ``os._exit`` (no cleanup handlers run twice); the parent computes its own
-    chunks meanwhile. If the child fails, sends a short answer or gives no
-    answer within four times the parent's own time (at least 2 s, at most
-    ``timeout`` seconds; a lock held by another thread at fork time, for one),
-    it is killed and the parent computes ``theirs`` itself, so the result never
-    depends on the child.
+    ``run`` maps an index chunk to a float64 vector of its length; ``out`` is a
+    (size,) float64 vector, NaN outside the chunks. ``meanwhile`` (no
+    arguments, result ignored) is called once in this process before it takes
+    its first chunk, so that work independent of ``run`` overlaps the child's.
+
+    With two workers on Linux, a forked copy of this process takes chunks from
+    the end while this one takes them from the start, both writing into shared
+    memory, until they meet: the split follows how fast each side really is.
+    Claims are plain flags, so at the meeting point both may compute one chunk;
+    the values are the same. If the fork fails, the child dies, or it does not
+    finish within four times this process's own time (at least 2 s, at most
+    ``timeout``; a lock held by another thread at fork time, for one), the
+    chunks it did not finish are computed here, so the result never depends on
+    the child.
     """
-    import select
-    import signal
+    import mmap
 
-    expect = sum(len(c) for c in theirs) * 8
-    r_fd, w_fd = os.pipe()
+    if workers < 2 or len(chunks) < 2 or not _can_fork():
+        if meanwhile is not None:
+            meanwhile()
+        return _fill(run, chunks, np.full(size, np.nan))
+    n = len(chunks)
+    # one anonymous shared mapping: per chunk 0 free / 1 taken here / 2 taken by
+    # the child / 3 finished by the child, then the values
+    pad = -(-n // 8) * 8
+    shared = mmap.mmap(-1, pad + 8 * max(size, 1))
+    state = np.frombuffer(shared, dtype=np.uint8, count=n)
+    out = np.frombuffer(shared, dtype=np.float64, count=size, offset=pad)
+    out[:] = np.nan
     try:
-        pid = os.fork()
-    except OSError as e:  # no fork allowed here (process limits, sandboxes)
-        os.close(r_fd)
-        os.close(w_fd)
-        log.info("SDF: cannot fork (%s); one process", e)
-        return [run(c) for c in mine + theirs]
-    if pid == 0:  # child: no logging, no imports, only numpy and the scene
-        status = 1
+        r_fd, w_fd = os.pipe()
         try:
+            pid = os.fork()
+        except OSError as e:  # no fork allowed here (process limits, sandboxes)
             os.close(r_fd)
-            data = np.concatenate([run(c) for c in theirs]).astype(np.float64).tobytes()
-            view = memoryview(data)
-            while view:
-                view = view[os.write(w_fd, view) :]
-            status = 0
+            os.close(w_fd)
+            log.info("SDF: cannot fork (%s); one process", e)
+            if meanwhile is not None:
+                meanwhile()
+            return _fill(run, chunks, np.full(size, np.nan))
+        if pid == 0:  # child: no logging, no imports, only numpy and what run uses
+            status = 1
+            try:
+                os.close(r_fd)
+                for i in range(n - 1, -1, -1):
+                    if state[i]:
+                        break
+                    state[i] = 2
+                    out[chunks[i]] = run(chunks[i])
+                    state[i] = 3
+                os.write(w_fd, b"\0")  # the pipe's syscall orders the stores above
+                status = 0
+            finally:
+                os._exit(status)
+        os.close(w_fd)
+        mine = []
+        try:
+            start = time.monotonic()
+            if meanwhile is not None:
+                meanwhile()
+            for i in range(n):
+                if state[i]:
+                    break
+                state[i] = 1
+                out[chunks[i]] = run(chunks[i])
+                mine.append(i)
+            own = time.monotonic() - start
+            # wait for the child's word (or its end: an empty read), a few times
+            # as long as this process took, at most `timeout`
+            wait = min(timeout, max(2.0, 4.0 * own))
+            finished = bool(select.select([r_fd], [], [], wait)[0]) and os.read(r_fd, 1) == b"\0"
+        except BaseException:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            raise
         finally:
-            os._exit(status)
-    os.close(w_fd)
-    try:
-        start = time.monotonic()
-        results = [run(c) for c in mine]
-        own = time.monotonic() - start
-        buf = bytearray()
-        # the child has as much work: wait a few times as long, at most `timeout`
-        deadline = time.monotonic() + min(timeout, max(2.0, 4.0 * own))
-        while len(buf) < expect:
-            ready, _, _ = select.select([r_fd], [], [], max(0.0, deadline - time.monotonic()))
-            if not ready:
-                break
-            block = os.read(r_fd, min(1 << 20, expect - len(buf)))
-            if not block:
-                break
-            buf += block
-    except BaseException:
-        os.kill(pid, signal.SIGKILL)
+            os.close(r_fd)
+        if not finished:
+            os.kill(pid, signal.SIGKILL)
         os.waitpid(pid, 0)
-        raise
+        left = sorted(set(np.flatnonzero(state != 3).tolist()) - set(mine))
+        if left and not finished:
+            log.warning("SDF: the forked child process failed; computing its share here")
+        for i in left:
+            out[chunks[i]] = run(chunks[i])
+        return out.copy()
     finally:
-        os.close(r_fd)
-    if len(buf) < expect:
-        os.kill(pid, signal.SIGKILL)
-    _, status = os.waitpid(pid, 0)
-    if len(buf) == expect and os.waitstatus_to_exitcode(status) == 0:
-        values = np.frombuffer(bytes(buf), dtype=np.float64)
-        bounds = np.cumsum([0] + [len(c) for c in theirs])
-        return results + [values[a:b].copy() for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-    log.warning("SDF: the forked child process failed; computing its share here")
-    return results + [run(c) for c in theirs]
+        del state, out
+        shared.close()
+
+
+def _fill(run, chunks: list[np.ndarray], out: np.ndarray) -> np.ndarray:
+    for c in chunks:
+        out[c] = run(c)
+    return out
 
 
 def _embree_scene(vertices: np.ndarray, faces: np.ndarray):
@@ -710,11 +755,11 @@ def bilateral_smooth(
         return np.where(dev > 0, num / np.where(den > 0, den, 1.0), vi)
 
     n_workers = workers if workers is not None else min(2, os.cpu_count() or 1)
-    if n_workers > 1 and n >= tol.fork_faces and _can_fork():
-        # half of the windows in a forked process (scipy's products hold the GIL)
-        first, second = np.array_split(np.arange(n), 2)
-        return np.concatenate(_run_split(smooth, [first], [second], timeout=tol.fork_timeout))
-    return smooth(np.arange(n))
+    if n_workers < 2 or n < tol.fork_faces:
+        return smooth(np.arange(n))
+    # windows shared with a forked process (scipy's products hold the GIL)
+    chunks = np.array_split(np.arange(n), tol.fork_chunks)
+    return map_chunks(smooth, chunks, n, workers=n_workers, timeout=tol.fork_timeout)
 
 
 def linear_normalize(values: np.ndarray) -> np.ndarray:

@@ -870,13 +870,29 @@ def refine(vertices: np.ndarray, faces: np.ndarray, min_faces: int, max_levels: 
     return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64), parent
 
 
-def _edge_geometry(vertices, faces, adjacency, shared_edges):
+@dataclass(frozen=True)
+class _MeshTerms:
+    """What the segmentation needs of the mesh itself, apart from its SDF."""
+
+    adjacency: np.ndarray  # (E, 2) face pairs sharing an edge
+    dihedral: np.ndarray  # (E,) dihedral_cost
+    centroid: np.ndarray | None = None  # (F, 3); these four only in the weighted mode
+    area: np.ndarray | None = None  # (F,)
+    edge_length: np.ndarray | None = None  # (E,)
+    centroid_distance: np.ndarray | None = None  # (E,)
+
+
+def _mesh_terms(vertices, faces, *, weighted: bool) -> _MeshTerms:
+    adjacency, shared = sdf_mod.face_adjacency(faces, return_edges=True)
+    dihedral = dihedral_cost(vertices, faces, adjacency, shared)
+    if not weighted:
+        return _MeshTerms(adjacency, dihedral)
     tri = vertices[faces]
     centroid = tri.mean(axis=1)
-    length = np.linalg.norm(vertices[shared_edges[:, 0]] - vertices[shared_edges[:, 1]], axis=1)
+    length = np.linalg.norm(vertices[shared[:, 0]] - vertices[shared[:, 1]], axis=1)
     dist = np.linalg.norm(centroid[adjacency[:, 0]] - centroid[adjacency[:, 1]], axis=1)
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    return area, length, dist
+    return _MeshTerms(adjacency, dihedral, centroid, area, length, dist)
 
 
 # ----------------------------------------------------------------------------
@@ -931,20 +947,26 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
             parent = None
     times["refine"] = time.perf_counter() - t
 
+    # the mesh's own terms do not need the SDF: computed while the rays are cast
     t = time.perf_counter()
+    terms: list[_MeshTerms] = []
     raw = sdf_mod.compute_sdf(
-        v, f, rays=params.rays, cone_angle=params.cone_angle, workers=params.workers
+        v,
+        f,
+        rays=params.rays,
+        cone_angle=params.cone_angle,
+        workers=params.workers,
+        meanwhile=lambda: terms.append(_mesh_terms(v, f, weighted=not cgal)),
     )
     times["sdf"] = time.perf_counter() - t
+    (m,) = terms
+    adjacency, area, edge_len = m.adjacency, m.area, m.edge_length
 
     t = time.perf_counter()
-    adjacency, shared = sdf_mod.face_adjacency(f, return_edges=True)
     if cgal:  # CGAL's weights ignore areas and lengths
-        area = edge_len = cdist = None
         total_area = 0.0
         smoothed, normalized = sdf_mod.postprocess_sdf(raw, adjacency, workers=params.workers)
     else:
-        area, edge_len, cdist = _edge_geometry(v, f, adjacency, shared)
         total_area = float(area.sum())
         filled = sdf_mod.fill_missing(raw, adjacency)
         sigma = params.smoothing_scale * math.sqrt(total_area)
@@ -953,7 +975,7 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
             adjacency,
             area=area,
             edge_length=edge_len,
-            centroid_distance=cdist,
+            centroid_distance=m.centroid_distance,
             sigma=sigma,
         )
         normalized = sdf_mod.linear_normalize(smoothed)
@@ -971,7 +993,7 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
 
     t = time.perf_counter()
     lam = max(0.0, params.smoothing) * LAMBDA_MULTIPLIER
-    dihedral = dihedral_cost(v, f, adjacency, shared)
+    dihedral = m.dihedral
     pair_w = lam * dihedral
     if not cgal:
         ref_area = total_area / params.reference_faces
@@ -986,7 +1008,7 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
             unary,
             adjacency,
             pair_w,
-            centroid=v[f].mean(axis=1),
+            centroid=m.centroid,
             area=area,
             merge_cost=dihedral,
         )

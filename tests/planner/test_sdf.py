@@ -161,26 +161,72 @@ def test_bad_arrays_raise_clear_errors():
 
 
 @pytest.mark.skipif(not sdf._can_fork(), reason="fork-based split only on Linux")
-def test_split_over_a_forked_process_gives_the_serial_result_and_survives_a_failing_child():
+def test_chunks_shared_with_a_forked_process_give_the_serial_result_and_survive_a_failing_child():
     import os
+    import time
 
     chunks = [np.arange(i, i + 5) for i in range(0, 40, 5)]
+    want = np.full(45, np.nan)
+    want[:40] = np.sqrt(np.arange(40.0))
+    parent = os.getpid()
+    seen = []
 
     def run(c):
+        seen.append(os.getpid())  # only this process's calls are recorded here
+        time.sleep(0.05)  # slow enough for the child to start and take its share
         return np.sqrt(c.astype(np.float64))
 
-    want = [run(c) for c in chunks]
-    got = sdf._run_split(run, chunks[:3], chunks[3:], timeout=30.0)
-    assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
-    parent = os.getpid()
+    calls = []
+    got = sdf.map_chunks(run, chunks, 45, workers=2, meanwhile=lambda: calls.append(1))
+    np.testing.assert_array_equal(got, want)
+    assert calls == [1]  # meanwhile ran once, here
+    assert len(seen) < len(chunks)  # the child took some of the chunks
 
     def fails_in_child(c):
         if os.getpid() != parent:
             raise RuntimeError("child")
-        return run(c)
+        return np.sqrt(c.astype(np.float64))
 
-    got = sdf._run_split(fails_in_child, chunks[:4], chunks[4:], timeout=30.0)
-    assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
+    got = sdf.map_chunks(fails_in_child, chunks, 45, workers=2)
+    np.testing.assert_array_equal(got, want)
+
+    def child_dies(c):
+        if os.getpid() != parent:
+            os._exit(3)
+        return np.sqrt(c.astype(np.float64))
+
+    got = sdf.map_chunks(child_dies, chunks, 45, workers=2, timeout=5.0)
+    np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.skipif(not sdf._can_fork(), reason="fork-based split only on Linux")
+def test_a_hanging_child_is_killed_and_its_chunks_done_here():
+    import os
+    import time
+
+    parent = os.getpid()
+    chunks = [np.arange(i, i + 2) for i in range(0, 8, 2)]
+
+    def hangs_in_child(c):
+        if os.getpid() != parent:
+            time.sleep(60)
+        return c * 1.0
+
+    t = time.monotonic()
+    got = sdf.map_chunks(hangs_in_child, chunks, 8, workers=2, timeout=1.0)
+    assert time.monotonic() - t < 20
+    np.testing.assert_array_equal(got, np.arange(8.0))
+
+
+def test_an_error_here_reaches_the_caller():
+    chunks = [np.arange(2), np.arange(2, 4)]
+
+    def boom():
+        raise RuntimeError("meanwhile failed")
+
+    for workers in (1, 2):
+        with pytest.raises(RuntimeError, match="meanwhile failed"):
+            sdf.map_chunks(lambda c: c * 1.0, chunks, 4, workers=workers, meanwhile=boom)
 
 
 def test_sdf_is_the_same_with_one_or_two_workers():
@@ -226,5 +272,9 @@ def test_split_without_fork_runs_everything_here(monkeypatch):
 
     monkeypatch.setattr(os, "fork", no_fork)
     chunks = [np.arange(i, i + 4) for i in range(0, 16, 4)]
-    got = sdf._run_split(lambda c: c * 2.0, chunks[:2], chunks[2:], timeout=5.0)
-    assert [g.tolist() for g in got] == [(c * 2.0).tolist() for c in chunks]
+    calls = []
+    got = sdf.map_chunks(
+        lambda c: c * 2.0, chunks, 16, workers=2, meanwhile=lambda: calls.append(1)
+    )
+    np.testing.assert_array_equal(got, np.arange(16) * 2.0)
+    assert calls == [1]

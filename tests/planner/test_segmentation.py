@@ -205,11 +205,10 @@ def _potts_energy(unary, edges, w, lab):
 
 
 def test_two_level_graph_cut_finds_the_split_and_gcos_labels():
-    from planner import sdf
 
     v, f = hammer(10000)
-    adj, shared = sdf.face_adjacency(f, return_edges=True)
-    area, length, _ = seg._edge_geometry(v, f, adj, shared)
+    m = seg._mesh_terms(v, f, weighted=True)
+    adj, area, length, dihedral = m.adjacency, m.area, m.edge_length, m.dihedral
     truth = head_truth(v, f)
     # noisy data costs that prefer the true part, an edge cost per unit length
     rng = np.random.default_rng(0)
@@ -218,7 +217,6 @@ def test_two_level_graph_cut_finds_the_split_and_gcos_labels():
     unary[:, 2] = 1.5
     unary += rng.uniform(0, 0.6, unary.shape)
     unary *= (area / area.mean())[:, None]
-    dihedral = seg.dihedral_cost(v, f, adj, shared)
     w = 2.0 * dihedral * length / length.mean()
     lab = seg.alpha_expansion_two_level(
         unary, adj, w, centroid=v[f].mean(axis=1), area=area, merge_cost=dihedral
