@@ -859,22 +859,27 @@ def diffuse(
     g = np.exp(-0.5 * (diff / t) ** 2) if t > 0 else np.ones(len(a))
     k = lw / np.maximum(np.asarray(centroid_distance, dtype=np.float64), 1e-12) * g
     tau = 0.5 * sigma * sigma
-    lap = sp.coo_matrix(
-        (np.r_[-k, -k], (np.r_[a[:, 0], a[:, 1]], np.r_[a[:, 1], a[:, 0]])), shape=(n, n)
-    ).tocsr()
-    deg = np.bincount(a[:, 0], k, minlength=n) + np.bincount(a[:, 1], k, minlength=n)
     m = np.maximum(np.asarray(area, dtype=np.float64), 1e-300)
-    system = sp.diags(m + tau * deg) + tau * lap
-    rhs = m * v
-    # SPD and diagonally dominant: Jacobi-preconditioned CG. A smoothing needs no
-    # tight solve; slivers make the system stiff, so the iteration count is capped
-    # and the last iterate (a smoothed field already) is used if the cap is hit.
-    inv_diag = 1.0 / (m + tau * deg)
-    precond = spla.LinearOperator((n, n), matvec=lambda x: inv_diag * x.ravel(), dtype=np.float64)
-    sol, info = spla.cg(system.tocsr(), rhs, x0=v, rtol=1e-4, maxiter=400, M=precond)
+    deg = np.bincount(a[:, 0], k, minlength=n) + np.bincount(a[:, 1], k, minlength=n)
+    # (M + tau L) x = M v is SPD and diagonally dominant. CG on its Jacobi
+    # scaling S = D^-1/2 (M + tau L) D^-1/2 (unit diagonal) has the iterates of
+    # Jacobi-preconditioned CG (only the norm of its stopping test differs)
+    # without a preconditioner call per iteration.
+    # A smoothing needs no tight solve; slivers make the system stiff, so the
+    # iteration count is capped and the last iterate (a smoothed field already)
+    # is used if the cap is hit.
+    s = 1.0 / np.sqrt(m + tau * deg)
+    off = -tau * k * s[a[:, 0]] * s[a[:, 1]]
+    ii = np.arange(n)
+    system = sp.csr_matrix(
+        (np.r_[off, off, np.ones(n)], (np.r_[a[:, 0], a[:, 1], ii], np.r_[a[:, 1], a[:, 0], ii])),
+        shape=(n, n),
+    )
+    y, info = spla.cg(system, s * m * v, x0=v / s, rtol=1e-4, maxiter=400)
+    sol = s * y
     if info < 0:
         log.warning("SDF diffusion: CG broke down (info=%d); using a direct solve", info)
-        sol = spla.spsolve(system.tocsc(), rhs)
+        sol = s * spla.spsolve(system.tocsc(), s * m * v)
     elif info > 0:
         log.debug("SDF diffusion: CG stopped after %d iterations", info)
     return sol

@@ -71,7 +71,9 @@ class Tolerances:
     to for gco, which works on int32 terms. ``em_threshold`` and
     ``em_iterations`` are CGAL's EM stopping rule (relative log-likelihood
     gain, at most 10 iterations), ``kmeans_iterations`` its k-means limit.
-    ``fit_samples``: faces drawn for the default mode's mixture.
+    ``fit_samples``: faces drawn for the default mode's mixture;
+    ``mixture_tol``: its EM stops when the mean log-likelihood per sample
+    gains less than this.
     ``expansion_sweeps``: sweeps over all labels of the default mode's alpha
     expansion (gco), -1 until convergence. One sweep saves about 40% of the
     graph cut (0.5 s of 1.7 s on a 50k-face hammer) and changed the energy by
@@ -95,6 +97,7 @@ class Tolerances:
     em_iterations: int = 10
     kmeans_iterations: int = 10
     fit_samples: int = 5000
+    mixture_tol: float = 1e-4
     expansion_sweeps: int = -1
     coarse_min_faces: int = 8000
     coarse_clusters: int = 1000
@@ -291,7 +294,7 @@ def fit_mixture(
     gm = GaussianMixture(
         n_components=k, covariance_type="spherical", weights_init=np.full(k, 1.0 / k),
         means_init=centres[:, None], precisions_init=1.0 / var, reg_covar=1e-10,
-        random_state=seed, max_iter=100, tol=1e-5, init_params="random_from_data",
+        random_state=seed, max_iter=100, tol=tol.mixture_tol, init_params="random_from_data",
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
