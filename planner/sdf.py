@@ -28,6 +28,7 @@ project); the normalised SDF is unit-free. Face ``i`` is always row ``i`` of
 
 from __future__ import annotations
 
+import atexit
 import logging
 import math
 import os
@@ -257,21 +258,20 @@ def compute_sdf(
         inward = -out_normal[chunk]
         b1, b2 = plane_basis(inward)
         frame = np.stack([(centroid[chunk] - lo) * scale, inward, b1, b2]).astype(np.float32)
-        # one float32 GEMM (Embree's precision) instead of broadcasts over 3-vectors
-        od = (lift @ frame.reshape(4, -1)).reshape(2, rays, n, 3).transpose(0, 2, 1, 3)
-        o = np.ascontiguousarray(od[0]).reshape(-1, 3)
-        d = np.ascontiguousarray(od[1])  # (n, R, 3) unit directions
-        r = scene.run(o, d.reshape(-1, 3), output=1)
-        hit = r["primID"].reshape(n, rays)
-        ng = r["Ng"].reshape(n, rays, 3)  # hit face's geometric normal, not unit
+        # one float32 GEMM (Embree's precision) gives the rays ray-major, (R, n):
+        # origins and directions are contiguous views of it, no copies
+        od = lift @ frame.reshape(4, -1)
+        d = od[rays:].reshape(rays, n, 3)  # unit directions
+        r = scene.run(od[:rays].reshape(-1, 3), d.reshape(-1, 3), output=1)
+        hit = r["primID"].reshape(rays, n)
+        ng = r["Ng"].reshape(rays, n, 3)  # hit face's geometric normal, not unit
         # CGAL keeps a ray only if it leaves through the front of the hit face
         # (acute angle with its outward normal), never the face it starts from
-        hit_ok = (hit >= 0) & (hit != chunk[:, None])
-        front = np.einsum("nrc,nrc->nr", ng, d) > tol.grazing * ng_norm[np.where(hit_ok, hit, 0)]
-        acc = front & hit_ok
-        length = r["tfar"].reshape(n, rays).astype(np.float64) / scale + offset
-        dist = np.where(acc, length, np.nan)
-        return robust_mean(dist, samples[:, 2], mad_factor=tol.mad_factor)
+        hit_ok = (hit >= 0) & (hit != chunk)
+        front = np.einsum("rnc,rnc->rn", ng, d) > tol.grazing * ng_norm[np.where(hit_ok, hit, 0)]
+        length = r["tfar"].reshape(rays, n).astype(np.float64) / scale + offset
+        dist = np.where(front & hit_ok, length, np.nan).T  # (n, R)
+        return robust_mean(np.ascontiguousarray(dist), samples[:, 2], mad_factor=tol.mad_factor)
 
     n_workers = workers if workers is not None else min(2, os.cpu_count() or 1)
     if len(ok_idx) * rays < tol.fork_rays:
@@ -328,10 +328,12 @@ def map_chunks(
     finish within four times this process's own time (at least 2 s, at most
     ``timeout``; a lock held by another thread at fork time, for one), the
     chunks it did not finish are computed here, so the result never depends on
-    the child.
+    the child. A child that has finished is not waited for while it exits: it
+    is reaped at the next call or at the interpreter's exit.
     """
     import mmap
 
+    _reap_exited()
     if workers < 2 or len(chunks) < 2 or not _can_fork():
         if meanwhile is not None:
             meanwhile()
@@ -392,9 +394,11 @@ def map_chunks(
             raise
         finally:
             os.close(r_fd)
-        if not finished:
+        if finished:  # it is exiting: reap it later rather than wait for its teardown
+            _reap_later(pid)
+        else:
             os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
+            os.waitpid(pid, 0)
         left = sorted(set(np.flatnonzero(state != 3).tolist()) - set(mine))
         if left and not finished:
             log.warning("SDF: the forked child process failed; computing its share here")
@@ -404,6 +408,29 @@ def map_chunks(
     finally:
         del state, out
         shared.close()
+
+
+_unreaped: list[int] = []
+"""Children of :func:`map_chunks` that had sent their results but not yet exited."""
+
+
+def _reap_later(pid: int) -> None:
+    _unreaped.append(pid)
+    _reap_exited()
+
+
+def _reap_exited(block: bool = False) -> None:
+    """Reap the children in ``_unreaped`` that have exited (all, waiting, with ``block``)."""
+    for pid in list(_unreaped):
+        try:
+            done, _ = os.waitpid(pid, 0 if block else os.WNOHANG)
+        except ChildProcessError:  # reaped by someone else
+            done = pid
+        if done:
+            _unreaped.remove(pid)
+
+
+atexit.register(_reap_exited, block=True)
 
 
 def _fill(run, chunks: list[np.ndarray], out: np.ndarray) -> np.ndarray:

@@ -161,9 +161,20 @@ def test_bad_arrays_raise_clear_errors():
 
 
 @pytest.mark.skipif(not sdf._can_fork(), reason="fork-based split only on Linux")
-def test_chunks_shared_with_a_forked_process_give_the_serial_result_and_survive_a_failing_child():
+def test_chunks_shared_with_a_forked_process_give_the_serial_result_and_survive_a_failing_child(
+    monkeypatch,
+):
     import os
     import time
+
+    real_fork, children = os.fork, []
+
+    def fork():
+        pid = real_fork()
+        children.append(pid)
+        return pid
+
+    monkeypatch.setattr(os, "fork", fork)
 
     chunks = [np.arange(i, i + 5) for i in range(0, 40, 5)]
     want = np.full(45, np.nan)
@@ -197,6 +208,11 @@ def test_chunks_shared_with_a_forked_process_give_the_serial_result_and_survive_
 
     got = sdf.map_chunks(child_dies, chunks, 45, workers=2, timeout=5.0)
     np.testing.assert_array_equal(got, want)
+    sdf._reap_exited(block=True)  # no child is left behind
+    assert sdf._unreaped == [] and len(children) == 3
+    for pid in children:
+        with pytest.raises(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)
 
 
 @pytest.mark.skipif(not sdf._can_fork(), reason="fork-based split only on Linux")
