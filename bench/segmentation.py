@@ -28,6 +28,7 @@ import numpy as np
 import trimesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from planner import sdf as sdf_mod  # noqa: E402
 from planner import segmentation as seg  # noqa: E402
 
 
@@ -92,6 +93,7 @@ def main() -> None:
                     t, c, k = time.perf_counter(), time.process_time(), children_cpu()
                     s = seg.segment_mesh(v, f, p)
                     dt = time.perf_counter() - t
+                    sdf_mod._reap_exited(block=True)  # so that its CPU time is counted
                     # the SDF casts half of the rays in a forked process: count its CPU too
                     dc = time.process_time() - c + children_cpu() - k
                     if best is None or dt < best:

@@ -718,6 +718,27 @@ def _ring_neighbourhoods_by_level(n: int, a: np.ndarray, window: int):
     return count.row.astype(np.int64), count.col.astype(np.int64), ring
 
 
+@dataclass(frozen=True)
+class RingWindows:
+    """Every face's window of ``window`` edge rings as CSR rows (:func:`ring_windows`)."""
+
+    window: int
+    indptr: np.ndarray  # (F + 1,) int64
+    cols: np.ndarray  # (P,) int64, the faces of each window
+    ring: np.ndarray  # (P,) int64, their ring distance
+
+
+def ring_windows(n: int, adjacency: np.ndarray, window: int | None = None) -> RingWindows:
+    """The windows :func:`bilateral_smooth` averages over, from the mesh alone.
+
+    They depend on the face graph only, so they can be computed before the
+    SDF is (``window`` defaults to :func:`window_size` of ``n``).
+    """
+    window = window_size(n) if window is None else int(window)
+    a = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
+    return RingWindows(window, *_ring_csr(n, a, window))
+
+
 def bilateral_smooth(
     values: np.ndarray,
     adjacency: np.ndarray,
@@ -725,6 +746,7 @@ def bilateral_smooth(
     window: int | None = None,
     weights: np.ndarray | None = None,
     workers: int | None = None,
+    windows: RingWindows | None = None,
     tol: Tolerances = TOL,
 ) -> np.ndarray:
     """CGAL's ``Bilateral_filtering`` of per-face values over edge-ring windows.
@@ -746,8 +768,11 @@ def bilateral_smooth(
     weights : (F,) float64, optional
       Extra per-face weight of each neighbour (e.g. face area); CGAL uses none.
     workers : int, optional
-      With 2 or more, meshes of at least ``tol.fork_faces`` faces smooth half of
-      the faces in a forked process on Linux; the result does not depend on it.
+      With 2 or more, meshes of at least ``tol.fork_faces`` faces share the
+      faces with a forked process on Linux; the result does not depend on it.
+    windows : RingWindows, optional
+      Every face's window, computed before (:func:`ring_windows`, with
+      ``window`` rings); then the filter is only arithmetic and runs here.
 
     Returns
     -------
@@ -755,6 +780,10 @@ def bilateral_smooth(
     """
     v = np.asarray(values, dtype=np.float64)
     n = len(v)
+    if windows is not None:
+        if window is not None and window != windows.window:
+            raise ValueError(f"window {window} but the windows have {windows.window} rings")
+        window = windows.window
     if window is None:
         window = window_size(n)
     a = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
@@ -763,7 +792,10 @@ def bilateral_smooth(
 
     def smooth(chunk: np.ndarray) -> np.ndarray:  # the faces of a contiguous index range
         rows = slice(int(chunk[0]), int(chunk[-1]) + 1)
-        indptr, cols, ring = _ring_csr(n, a, window, rows)
+        if windows is not None:  # all rows
+            indptr, cols, ring = windows.indptr, windows.cols, windows.ring
+        else:
+            indptr, cols, ring = _ring_csr(n, a, window, rows)
         cnt = np.diff(indptr)
         start = indptr[:-1]  # every face is in its own window: no empty row
         vi = v[rows]
@@ -782,7 +814,7 @@ def bilateral_smooth(
         return np.where(dev > 0, num / np.where(den > 0, den, 1.0), vi)
 
     n_workers = workers if workers is not None else min(2, os.cpu_count() or 1)
-    if n_workers < 2 or n < tol.fork_faces:
+    if windows is not None or n_workers < 2 or n < tol.fork_faces:
         return smooth(np.arange(n))
     # windows shared with a forked process (scipy's products hold the GIL)
     chunks = np.array_split(np.arange(n), tol.fork_chunks)
@@ -806,6 +838,7 @@ def postprocess_sdf(
     weights: np.ndarray | None = None,
     window: int | None = None,
     workers: int | None = None,
+    windows: RingWindows | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """CGAL's ``sdf_values_postprocessing``: fill, bilateral smoothing, normalisation.
 
@@ -821,6 +854,8 @@ def postprocess_sdf(
       Smoothing window in rings (default from the face count, as CGAL).
     workers : int, optional
       Processes for the smoothing (:func:`bilateral_smooth`).
+    windows : RingWindows, optional
+      The smoothing windows, if computed before (:func:`ring_windows`).
 
     Returns
     -------
@@ -830,7 +865,9 @@ def postprocess_sdf(
       ``sdf`` linearly mapped to [0, 1].
     """
     filled = fill_missing(sdf_raw, adjacency)
-    smoothed = bilateral_smooth(filled, adjacency, window=window, weights=weights, workers=workers)
+    smoothed = bilateral_smooth(
+        filled, adjacency, window=window, weights=weights, workers=workers, windows=windows
+    )
     return smoothed, linear_normalize(smoothed)
 
 

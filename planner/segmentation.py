@@ -879,6 +879,7 @@ class _MeshTerms:
 
     adjacency: np.ndarray  # (E, 2) face pairs sharing an edge
     dihedral: np.ndarray  # (E,) dihedral_cost
+    windows: sdf_mod.RingWindows | None = None  # CGAL's smoothing windows, CGAL mode only
     centroid: np.ndarray | None = None  # (F, 3); these four only in the weighted mode
     area: np.ndarray | None = None  # (F,)
     edge_length: np.ndarray | None = None  # (E,)
@@ -889,13 +890,13 @@ def _mesh_terms(vertices, faces, *, weighted: bool) -> _MeshTerms:
     adjacency, shared = sdf_mod.face_adjacency(faces, return_edges=True)
     dihedral = dihedral_cost(vertices, faces, adjacency, shared)
     if not weighted:
-        return _MeshTerms(adjacency, dihedral)
+        return _MeshTerms(adjacency, dihedral, sdf_mod.ring_windows(len(faces), adjacency))
     tri = vertices[faces]
     centroid = tri.mean(axis=1)
     length = np.linalg.norm(vertices[shared[:, 0]] - vertices[shared[:, 1]], axis=1)
     dist = np.linalg.norm(centroid[adjacency[:, 0]] - centroid[adjacency[:, 1]], axis=1)
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    return _MeshTerms(adjacency, dihedral, centroid, area, length, dist)
+    return _MeshTerms(adjacency, dihedral, None, centroid, area, length, dist)
 
 
 # ----------------------------------------------------------------------------
@@ -968,7 +969,7 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
     t = time.perf_counter()
     if cgal:  # CGAL's weights ignore areas and lengths
         total_area = 0.0
-        smoothed, normalized = sdf_mod.postprocess_sdf(raw, adjacency, workers=params.workers)
+        smoothed, normalized = sdf_mod.postprocess_sdf(raw, adjacency, windows=m.windows)
     else:
         total_area = float(area.sum())
         filled = sdf_mod.fill_missing(raw, adjacency)

@@ -266,6 +266,19 @@ def test_bilateral_smooth_split_over_a_forked_process_gives_the_same_values():
     assert np.std(one) < np.std(vals)  # it smooths
 
 
+def test_bilateral_smooth_over_windows_computed_before_gives_the_same_values():
+    m = _cylinder(sections=24, subdiv=1)
+    adj = sdf.face_adjacency(m.faces)
+    vals = np.random.default_rng(3).random(len(m.faces))
+    windows = sdf.ring_windows(len(m.faces), adj, 3)
+    want = sdf.bilateral_smooth(vals, adj, window=3, workers=1)
+    np.testing.assert_array_equal(sdf.bilateral_smooth(vals, adj, windows=windows), want)
+    np.testing.assert_array_equal(sdf.bilateral_smooth(vals, adj, window=3, windows=windows), want)
+    assert not np.array_equal(sdf.bilateral_smooth(vals, adj, window=2, workers=1), want)
+    with pytest.raises(ValueError, match="window 2 but the windows have 3 rings"):
+        sdf.bilateral_smooth(vals, adj, window=2, windows=windows)
+
+
 @pytest.mark.parametrize("window", [3, 40])
 def test_ring_windows_of_a_range_of_faces_are_those_rows(window):
     m = _cylinder(sections=12)
