@@ -73,7 +73,7 @@ class Tolerances:
     degenerate_area: float = 1e-14
     mad_factor: float = 1.5
     batch_rays: int = 1 << 16
-    fork_rays: int = 1 << 18
+    fork_rays: int = 1 << 17
     fork_faces: int = 20000
     fork_chunks: int = 8
     fork_timeout: float = 60.0

@@ -351,11 +351,13 @@ def _no_progress(total: int, desc: str) -> tuple[Progress, Callable[[], None]]:
     return (lambda done, total: None), (lambda: None)
 
 
-def _segment_worker(store_path: str, object_id: int) -> tuple[int, int, int]:
+def _segment_worker(store_path: str, object_id: int,
+                    sdf_workers: int | None = None) -> tuple[int, int, int]:
     from db import Store
+    from planner.segmentation import SegmentationParams
 
     with Store(store_path) as store:
-        r = segment_object(store, object_id)
+        r = segment_object(store, object_id, SegmentationParams(workers=sdf_workers))
         named = sum(1 for v in r.part_of_segment.values() if v is not None)
         return object_id, r.segmentation.n_segments, named
 
@@ -426,7 +428,10 @@ def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5,
     if todo:
         update, close = progress(len(todo), "segmenting")
         try:
-            _run_parallel(_segment_worker, [(str(store.path), i) for i in todo], workers, update)
+            # objects in parallel: each one's rays need no second process then
+            sdf_workers = 1 if workers > 1 else None
+            jobs = [(str(store.path), i, sdf_workers) for i in todo]
+            _run_parallel(_segment_worker, jobs, workers, update)
         finally:
             close()
         say(f"segmented {len(todo)} objects")
