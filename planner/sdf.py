@@ -929,21 +929,26 @@ def diffuse(
     # scaling S = D^-1/2 (M + tau L) D^-1/2 (unit diagonal) has the iterates of
     # Jacobi-preconditioned CG (only the norm of its stopping test differs)
     # without a preconditioner call per iteration.
-    # A smoothing needs no tight solve; slivers make the system stiff, so the
-    # iteration count is capped and the last iterate (a smoothed field already)
-    # is used if the cap is hit.
+    # A smoothing needs no tight solve (relative residual 1e-4, so float32, at
+    # half the memory traffic); slivers make the system stiff, so the iteration
+    # count is capped and the last iterate (a smoothed field already) is used
+    # if the cap is hit.
     s = 1.0 / np.sqrt(m + tau * deg)
     off = -tau * k * s[a[:, 0]] * s[a[:, 1]]
     ii = np.arange(n)
     system = sp.csr_matrix(
-        (np.r_[off, off, np.ones(n)], (np.r_[a[:, 0], a[:, 1], ii], np.r_[a[:, 1], a[:, 0], ii])),
+        (
+            np.r_[off, off, np.ones(n)].astype(np.float32),
+            (np.r_[a[:, 0], a[:, 1], ii], np.r_[a[:, 1], a[:, 0], ii]),
+        ),
         shape=(n, n),
     )
-    y, info = spla.cg(system, s * m * v, x0=v / s, rtol=1e-4, maxiter=400)
-    sol = s * y
+    rhs = (s * m * v).astype(np.float32)
+    y, info = spla.cg(system, rhs, x0=(v / s).astype(np.float32), rtol=1e-4, maxiter=400)
+    sol = s * y.astype(np.float64)
     if info < 0:
         log.warning("SDF diffusion: CG broke down (info=%d); using a direct solve", info)
-        sol = s * spla.spsolve(system.tocsc(), s * m * v)
+        sol = s * spla.spsolve(system.astype(np.float64).tocsc(), rhs.astype(np.float64))
     elif info > 0:
         log.debug("SDF diffusion: CG stopped after %d iterations", info)
     return sol
