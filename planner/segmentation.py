@@ -674,63 +674,47 @@ def alpha_expansion(
     return order[labels]
 
 
-def alpha_expansion_two_level(
-    unary: np.ndarray,
+@dataclass(frozen=True)
+class FaceClusters:
+    """The coarse level of :func:`alpha_expansion_two_level`, from the mesh alone."""
+
+    cluster: np.ndarray  # (F,) cluster of each face
+    member: object  # (C, F) scipy.sparse CSR: member[c, i] = 1 if face i is in cluster c
+    edges: np.ndarray  # (C', 2) cluster pairs that share face edges
+    edge_of: np.ndarray  # (E_cut,) the cluster edge of each face edge in ``cut``
+    cut: np.ndarray  # (E,) bool, face edges between two clusters
+    step: object  # (F, F) scipy.sparse CSR float32, the face graph
+
+
+def face_clusters(
     edges: np.ndarray,
-    edge_weights: np.ndarray,
     *,
     centroid: np.ndarray,
     area: np.ndarray,
     merge_cost: np.ndarray,
     tol: Tolerances = TOL,
-) -> np.ndarray:
-    """Potts alpha expansion (gco) on face clusters, then on a band of faces around their cut.
+) -> FaceClusters:
+    """Crease-respecting face clusters for :func:`alpha_expansion_two_level`.
 
-    The default mode's energy is area- and length-weighted, so a coarser
-    partition of the surface carries the same energy: a labelling constant on
-    clusters has exactly the energy of the cluster graph (summed data costs,
-    summed weights of the edges between clusters). Clusters are voxel cells of
-    side ``sqrt(area / coarse_clusters)``, split into connected pieces over
-    edges with ``merge_cost >= coarse_merge_cost`` only, so that creases stay
-    cluster borders. The converged expansion on the clusters, started from
-    each cluster's cheapest label, is carried to the faces; then the faces
-    within ``band_rings`` rings of a label change are optimised again (gco,
-    converged) with the faces outside the band held fixed, their edges into the
-    band turned into data costs. While the refinement changes a face at the
-    band's edge, the band is doubled and refined again (``band_rounds``).
+    Voxel cells of side ``sqrt(area / coarse_clusters)``, split into connected
+    pieces over edges with ``merge_cost >= coarse_merge_cost`` only. Needs no
+    SDF, so it can be computed while the rays are cast.
 
     Parameters
     ----------
-    unary : (F, k) float64
-      Data cost per face and label.
     edges : (E, 2) int64, ``edges[:, 0] < edges[:, 1]``
-    edge_weights : (E,) float64, >= 0
-      Potts cost of cutting each edge.
     centroid : (F, 3) float64
       Face centroids, metres.
     area : (F,) float64
       Face areas, m^2.
     merge_cost : (E,) float64
       Dihedral cost of each edge before lambda (:func:`dihedral_cost`).
-
-    Returns
-    -------
-    labels : (F,) int64
-      Never of higher energy than the cluster-level labelling; it is a local
-      minimum of every expansion move restricted to the final band.
     """
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
-    f, k = unary.shape
+    f = len(centroid)
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    w = np.asarray(edge_weights, dtype=np.float64)
-    if k == 1:
-        return np.zeros(f, dtype=np.int64)
-    if len(e) == 0 or not np.any(w > 0):
-        return np.argmin(unary, axis=1).astype(np.int64)
-
-    # clusters: connected pieces of voxel cells, joined across smooth edges only
     h = math.sqrt(max(float(np.sum(area)), 1e-300) / tol.coarse_clusters)
     cell = np.floor((centroid - centroid.min(axis=0)) / h).astype(np.int64)
     dims = cell.max(axis=0) + 1
@@ -740,21 +724,83 @@ def alpha_expansion_two_level(
     graph = sp.coo_matrix((np.ones(len(ej)), (ej[:, 0], ej[:, 1])), shape=(f, f))
     n_cl, cluster = connected_components(graph, directed=False)
     member = sp.csr_matrix((np.ones(f), (cluster, np.arange(f))), shape=(n_cl, f))
-    c_unary = np.asarray(member @ unary)
     ca, cb = cluster[e[:, 0]], cluster[e[:, 1]]
     cut = ca != cb
     pair = np.minimum(ca[cut], cb[cut]) * n_cl + np.maximum(ca[cut], cb[cut])
     pair_u, inv = np.unique(pair, return_inverse=True)
-    c_edges = np.column_stack([pair_u // n_cl, pair_u % n_cl])
-    c_w = np.bincount(inv.ravel(), w[cut], len(pair_u))
-    c_lab = alpha_expansion(c_unary, c_edges, c_w, np.argmin(c_unary, axis=1), tol)
-    labels = c_lab[cluster]
-    log.debug("two-level graph cut: %d faces in %d clusters", f, n_cl)
-
     step = sp.csr_matrix(
         (np.ones(2 * len(e), dtype=np.float32), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
         shape=(f, f),
     )
+    return FaceClusters(
+        cluster=cluster,
+        member=member,
+        edges=np.column_stack([pair_u // n_cl, pair_u % n_cl]),
+        edge_of=inv.ravel(),
+        cut=cut,
+        step=step,
+    )
+
+
+def alpha_expansion_two_level(
+    unary: np.ndarray,
+    edges: np.ndarray,
+    edge_weights: np.ndarray,
+    *,
+    clusters: FaceClusters | None = None,
+    centroid: np.ndarray | None = None,
+    area: np.ndarray | None = None,
+    merge_cost: np.ndarray | None = None,
+    tol: Tolerances = TOL,
+) -> np.ndarray:
+    """Potts alpha expansion (gco) on face clusters, then on a band of faces around their cut.
+
+    The default mode's energy is area- and length-weighted, so a coarser
+    partition of the surface carries the same energy: a labelling constant on
+    clusters has exactly the energy of the cluster graph (summed data costs,
+    summed weights of the edges between clusters). Clusters come from
+    :func:`face_clusters` (creases stay cluster borders). The converged
+    expansion on the clusters, started from each cluster's cheapest label, is
+    carried to the faces; then the faces within ``band_rings`` rings of a
+    label change are optimised again (gco, converged) with the faces outside
+    the band held fixed, their edges into the band turned into data costs.
+    While the refinement changes a face at the band's edge, the band is
+    doubled and refined again (``band_rounds``).
+
+    Parameters
+    ----------
+    unary : (F, k) float64
+      Data cost per face and label.
+    edges : (E, 2) int64, ``edges[:, 0] < edges[:, 1]``
+    edge_weights : (E,) float64, >= 0
+      Potts cost of cutting each edge.
+    clusters : FaceClusters, optional
+      :func:`face_clusters` of these edges, if computed before; otherwise it
+      is computed from ``centroid``, ``area`` and ``merge_cost``.
+
+    Returns
+    -------
+    labels : (F,) int64
+      Never of higher energy than the cluster-level labelling; it is a local
+      minimum of every expansion move restricted to the final band.
+    """
+    f, k = unary.shape
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    w = np.asarray(edge_weights, dtype=np.float64)
+    if k == 1:
+        return np.zeros(f, dtype=np.int64)
+    if len(e) == 0 or not np.any(w > 0):
+        return np.argmin(unary, axis=1).astype(np.int64)
+    if clusters is None:
+        clusters = face_clusters(e, centroid=centroid, area=area, merge_cost=merge_cost, tol=tol)
+
+    c_unary = np.asarray(clusters.member @ unary)
+    c_w = np.bincount(clusters.edge_of, w[clusters.cut], len(clusters.edges))
+    c_lab = alpha_expansion(c_unary, clusters.edges, c_w, np.argmin(c_unary, axis=1), tol)
+    labels = c_lab[clusters.cluster]
+    log.debug("two-level graph cut: %d faces in %d clusters", f, len(c_unary))
+
+    step = clusters.step
     rows = np.arange(k)
     rings = tol.band_rings
     for _ in range(max(1, tol.band_rounds)):
@@ -884,6 +930,7 @@ class _MeshTerms:
     area: np.ndarray | None = None  # (F,)
     edge_length: np.ndarray | None = None  # (E,)
     centroid_distance: np.ndarray | None = None  # (E,)
+    clusters: FaceClusters | None = None  # the two-level cut's, large meshes only
 
 
 def _mesh_terms(vertices, faces, *, weighted: bool) -> _MeshTerms:
@@ -896,7 +943,10 @@ def _mesh_terms(vertices, faces, *, weighted: bool) -> _MeshTerms:
     length = np.linalg.norm(vertices[shared[:, 0]] - vertices[shared[:, 1]], axis=1)
     dist = np.linalg.norm(centroid[adjacency[:, 0]] - centroid[adjacency[:, 1]], axis=1)
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    return _MeshTerms(adjacency, dihedral, None, centroid, area, length, dist)
+    clusters = None
+    if len(faces) >= TOL.coarse_min_faces:
+        clusters = face_clusters(adjacency, centroid=centroid, area=area, merge_cost=dihedral)
+    return _MeshTerms(adjacency, dihedral, None, centroid, area, length, dist, clusters)
 
 
 # ----------------------------------------------------------------------------
@@ -997,8 +1047,7 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
 
     t = time.perf_counter()
     lam = max(0.0, params.smoothing) * LAMBDA_MULTIPLIER
-    dihedral = m.dihedral
-    pair_w = lam * dihedral
+    pair_w = lam * m.dihedral
     if not cgal:
         ref_area = total_area / params.reference_faces
         # mean edge length of a mesh of reference_faces equilateral triangles
@@ -1007,15 +1056,8 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
         pair_w = pair_w * (edge_len / ref_len)
     if cgal:
         labels = alpha_expansion_cgal(unary, adjacency, pair_w, init)
-    elif len(f) >= TOL.coarse_min_faces:
-        labels = alpha_expansion_two_level(
-            unary,
-            adjacency,
-            pair_w,
-            centroid=m.centroid,
-            area=area,
-            merge_cost=dihedral,
-        )
+    elif m.clusters is not None:
+        labels = alpha_expansion_two_level(unary, adjacency, pair_w, clusters=m.clusters)
     else:
         labels = alpha_expansion(unary, adjacency, pair_w, init)
     times["graph_cut"] = time.perf_counter() - t

@@ -223,6 +223,9 @@ def test_two_level_graph_cut_finds_the_split_and_gcos_labels():
     )
     full = seg.alpha_expansion(unary, adj, w, np.argmin(unary, axis=1))
     assert np.mean(lab == truth) > 0.99
+    # the clusters computed with the mesh's terms (while the rays are cast) give the same cut
+    assert m.clusters is not None
+    assert np.array_equal(seg.alpha_expansion_two_level(unary, adj, w, clusters=m.clusters), lab)
     assert _potts_energy(unary, adj, w, lab) <= _potts_energy(unary, adj, w, full) * (1 + 1e-9)
     # no smoothness: every face takes its cheapest label
     lab0 = seg.alpha_expansion_two_level(
