@@ -4,8 +4,8 @@
 
 Builds cgal-ref with the shared build.sh, makes each hammer with the shared
 make_hammer.py, runs cgal_sdf_seg and both modes of ``segment_mesh`` on the
-same file and prints per-mesh times (best of ``--repeat``), the CGAL / project
-time ratio (wall clock, and CPU time of all threads and child processes), the
+same file and prints per-mesh times (best of ``--repeat``, and the medians), the
+CGAL / project time ratio (wall clock, and CPU time of all threads and child processes), the
 per-face Pearson r of the raw SDF and the Rand index of the segmentations. The stage times in
 brackets are those of the fastest run (they add up to its total), and the
 load average is printed with every mesh, since the ratio means little on a busy
@@ -82,19 +82,20 @@ def main() -> None:
             load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
             print(
                 f"mesh {n} target faces: {len(f)} faces (load average {load}); "
-                f"cgal-ref wall {min(t_cgal):.3f} s "
+                f"cgal-ref wall {min(t_cgal):.3f} s (median {np.median(t_cgal):.3f} s) "
                 f"(cpu {min(cpu_cgal):.3f} s, sdf {r['meta']['time_s']['sdf']:.3f} s), "
                 f"{r['n_segments']} segments"
             )
             for cgal in (True, False):
                 p = seg.SegmentationParams(cgal_compatible=cgal, workers=a.workers)
-                best, best_cpu, s, stages = None, None, None, None
+                best, best_cpu, s, stages, walls = None, None, None, None, []
                 for _ in range(a.repeat):
                     t, c, k = time.perf_counter(), time.process_time(), children_cpu()
                     s = seg.segment_mesh(v, f, p)
                     dt = time.perf_counter() - t
+                    walls.append(dt)
                     sdf_mod._reap_exited(block=True)  # so that its CPU time is counted
-                    # the SDF casts half of the rays in a forked process: count its CPU too
+                    # a forked process shares the rays: count its CPU too
                     dc = time.process_time() - c + children_cpu() - k
                     if best is None or dt < best:
                         best, stages = dt, s.time_s  # stage times of the fastest run
@@ -102,10 +103,12 @@ def main() -> None:
                 ok = np.isfinite(raw_ref) & np.isfinite(s.sdf_raw)
                 pr = np.corrcoef(raw_ref[ok], s.sdf_raw[ok])[0, 1]
                 ri = rand_score(np.asarray(r["segment"]), s.segment)
+                med = float(np.median(walls))
                 stages = ", ".join(f"{k} {x:.3f}" for k, x in stages.items() if k != "total")
                 print(
                     f"  {'cgal-compatible' if cgal else 'default (weighted)':18s} "
                     f"{best:.3f} s  ratio cgal/ours {cgal_in / best:5.1f}x  "
+                    f"(medians {med:.3f} s, {np.median(t_cgal) / med:4.1f}x)  "
                     f"(cpu {best_cpu:.3f} s, ratio {min(cpu_cgal) / best_cpu:4.1f}x)  "
                     f"raw-SDF r {pr:.4f}  Rand vs CGAL {ri:.3f}  segments {s.n_segments}  "
                     f"[{stages}]"

@@ -9,7 +9,8 @@ CGAL 5.5, ``SDF_calculation.h``, ``Disk_samplers.h``, ``Filters.h``):
    centre (radius ``i / N``, all weights 1), laid on the plane basis CGAL's
    ``Plane_3::base1 / base2`` would give. All rays of all faces are cast in
    batches with Embree (embreex, the engine of trimesh's ray module, called directly;
-   on Linux a forked process casts half of them on the second core); a ray counts only if
+   on Linux a forked process shares the batches on the second core, see
+   :func:`map_chunks`); a ray counts only if
    its first hit leaves the surface from the inside (acute angle with the hit
    face's inward normal), otherwise it is dropped, as in CGAL.
 2. Per face, ray lengths further than 1.5 median absolute deviations from the
@@ -196,8 +197,9 @@ def compute_sdf(
     cone_angle : float
       Full opening angle of the ray cone, radians, clamped to [0, pi].
     workers : int, optional
-      Processes casting rays: with 2 or more, large meshes cast half of their
-      rays in a forked child process on Linux (see ``Tolerances.fork_rays``);
+      Processes casting rays: with 2 or more, meshes of at least
+      ``Tolerances.fork_rays`` rays share them with a forked child process on
+      Linux (:func:`map_chunks`);
       default ``min(2, os.cpu_count())``. The result does not depend on it.
     meanwhile : callable, optional
       Called once without arguments while the child casts its rays (before
@@ -300,7 +302,7 @@ def compute_sdf(
 
 
 def _can_fork() -> bool:
-    """Whether :func:`_run_split` may fork: Linux only (macOS frameworks are not fork-safe)."""
+    """Whether :func:`map_chunks` may fork: Linux only (macOS frameworks are not fork-safe)."""
     return sys.platform.startswith("linux") and hasattr(os, "fork")
 
 
