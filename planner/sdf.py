@@ -802,16 +802,21 @@ def bilateral_smooth(
         start = indptr[:-1]  # every face is in its own window: no empty row
         vi = v[rows]
         vc = v[cols]
-        diff = vc - np.repeat(vi, cnt)
-        sq = diff * diff
+        # in place where it can be: the window arrays are millions of entries long
+        sq = np.repeat(vi, cnt)
+        np.subtract(vc, sq, out=sq)
+        np.multiply(sq, sq, out=sq)  # squared difference to the window's face
         dev = np.sqrt(np.add.reduceat(sq, start) / cnt)
         sigma_r = 1.5 * dev
         # -1 / (2 sigma_r^2) per face; faces with a uniform window keep their value
         gain = np.where(dev > 0, -0.5 / np.where(dev > 0, sigma_r, 1.0) ** 2, 0.0)
-        w = np.exp(sq * np.repeat(gain, cnt)) * spatial[ring]
+        w = np.repeat(gain, cnt)
+        np.multiply(sq, w, out=w)
+        np.exp(w, out=w)
+        w *= spatial[ring]
         if wts is not None:
-            w = w * wts[cols]
-        num = np.add.reduceat(w * vc, start)
+            w *= wts[cols]
+        num = np.add.reduceat(np.multiply(w, vc, out=sq), start)
         den = np.add.reduceat(w, start)
         return np.where(dev > 0, num / np.where(den > 0, den, 1.0), vi)
 
