@@ -1004,13 +1004,15 @@ def _segment_mesh(vertices, faces, params: SegmentationParams) -> Segmentation:
     # the mesh's own terms do not need the SDF: computed while the rays are cast
     t = time.perf_counter()
     terms: list[_MeshTerms] = []
+
+    def meanwhile():
+        terms.append(_mesh_terms(v, f, weighted=not cgal))
+        if not cgal:  # a process's first import of it takes ~0.5 s: overlap it too
+            import sklearn.mixture  # noqa: F401
+
     raw = sdf_mod.compute_sdf(
-        v,
-        f,
-        rays=params.rays,
-        cone_angle=params.cone_angle,
-        workers=params.workers,
-        meanwhile=lambda: terms.append(_mesh_terms(v, f, weighted=not cgal)),
+        v, f, rays=params.rays, cone_angle=params.cone_angle, workers=params.workers,
+        meanwhile=meanwhile,
     )
     times["sdf"] = time.perf_counter() - t
     (m,) = terms
