@@ -132,27 +132,35 @@ def create_job(store_path: str | Path, kind: str, params: dict) -> int:
 
 
 def start_job(store_path: str | Path, kind: str, params: dict, *,
-              log_file: str | Path | None = None, backend: str = "process") -> int:
+              log_file: str | Path | None = None, backend: str = "process",
+              workers: int = SETTINGS.workers, ray_address: str | None = None) -> int:
     """Record a job and run it in the background (a detached ``python -m server.jobs``).
 
-    Returns the job id at once; follow it with :func:`job_status`.
+    Returns the job id at once; follow it with :func:`job_status`. ``backend``,
+    ``workers`` and ``ray_address`` are the runner's :class:`JobSettings`.
     """
     job_id = create_job(store_path, kind, params)
-    spawn(store_path, job_id, log_file=log_file, backend=backend)
+    spawn(store_path, job_id, log_file=log_file, backend=backend, workers=workers,
+          ray_address=ray_address)
     return job_id
 
 
 def spawn(store_path: str | Path, job_id: int, *, log_file: str | Path | None = None,
-          backend: str = "process") -> subprocess.Popen:
+          backend: str = "process", workers: int = SETTINGS.workers,
+          ray_address: str | None = None) -> subprocess.Popen:
     """Run (or resume) job ``job_id`` in a detached process; return its handle."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if int(workers) < 0:
+        raise ValueError(f"workers must be >= 0, got {workers}")
+    argv = [sys.executable, "-m", "server.jobs", str(store_path), str(int(job_id)),
+            "--backend", backend, "--workers", str(int(workers))]
+    if ray_address:
+        argv += ["--ray-address", str(ray_address)]
     out = open(log_file, "ab") if log_file else subprocess.DEVNULL  # noqa: SIM115
     try:
         return subprocess.Popen(
-            [sys.executable, "-m", "server.jobs", str(store_path), str(int(job_id)),
-             "--backend", backend],
-            stdout=out, stderr=out, stdin=subprocess.DEVNULL, start_new_session=True)
+            argv, stdout=out, stderr=out, stdin=subprocess.DEVNULL, start_new_session=True)
     finally:
         if log_file:
             out.close()
@@ -341,16 +349,25 @@ def _cancel(store, job_id: int) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m server.jobs STORE JOB_ID [--backend B]``: run one job (:func:`start_job`)."""
+    """``python -m server.jobs STORE JOB_ID [--backend B] [--workers N] [--ray-address A]``.
+
+    Runs one job (:func:`start_job` starts it so).
+    """
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m server.jobs")
     ap.add_argument("store")
     ap.add_argument("job_id", type=int)
     ap.add_argument("--backend", choices=BACKENDS, default="process")
+    ap.add_argument("--workers", type=int, default=SETTINGS.workers)
+    ap.add_argument("--ray-address", default=None)
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.workers < 0:
+        ap.error(f"--workers must be >= 0, got {args.workers}")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
-    run_job(args.store, args.job_id, settings=JobSettings(backend=args.backend))
+    settings = JobSettings(workers=args.workers, backend=args.backend,
+                           ray_address=args.ray_address)
+    run_job(args.store, args.job_id, settings=settings)
     return 0
 
 

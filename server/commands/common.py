@@ -53,6 +53,17 @@ def add_object_option(p: argparse.ArgumentParser, *, required: bool = True,
     p.add_argument("--object", required=required, metavar="ID", help=help)
 
 
+def non_negative_int(text: str) -> int:
+    """An argparse ``type``: an integer >= 0 (argparse reports anything else as a usage error)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
 def add_json_option(p: argparse.ArgumentParser, *, help: str, metavar: str = "OUT") -> None:
     """``--json OUT``: where to write the command's result as JSON (default: nowhere)."""
     p.add_argument("--json", metavar=metavar, default=None, help=help)

@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from server.commands.common import Subparsers, command, group, progress_bar
+from server.commands.common import Subparsers, command, group, non_negative_int, progress_bar
 
 
 def add_job_options(q: argparse.ArgumentParser) -> None:
@@ -19,7 +19,7 @@ def add_job_options(q: argparse.ArgumentParser) -> None:
                    help="part labels: the generated objects' ground truth (the "
                         "paper's tutor-corrected parts) or the stored segmentation's "
                         "(default: ground-truth)")
-    q.add_argument("--workers", type=int, default=2,
+    q.add_argument("--workers", type=non_negative_int, default=2,
                    help="worker processes (default 2; 0 = run in this process)")
     q.add_argument("--background", action="store_true",
                    help="start the job in the background and return its id")
@@ -60,7 +60,8 @@ def run_job(args: argparse.Namespace, kind: str, params: dict,
 
     home = store_home(args)
     if getattr(args, "background", False):
-        job_id = jobs.start_job(home, kind, params, backend=args.backend)
+        job_id = jobs.start_job(home, kind, params, backend=args.backend,
+                                workers=args.workers, ray_address=args.ray_address)
         print(f"job {job_id} started in the background "
               f"(follow: partgrasp jobs list; stop: partgrasp jobs cancel {job_id})")
         return None, 0
@@ -120,7 +121,8 @@ def cmd_jobs_resume(args: argparse.Namespace) -> int:
     from server import jobs
 
     if args.background:
-        jobs.spawn(store_home(args), args.id, backend=args.backend)
+        jobs.spawn(store_home(args), args.id, backend=args.backend, workers=args.workers,
+                   ray_address=args.ray_address)
         print(f"job {args.id} resumed in the background")
         return 0
     s = follow_job(args, args.id, "resume")
@@ -136,7 +138,9 @@ def add_parsers(sub: Subparsers) -> None:
     c.add_argument("id", type=int)
     c = command(jsub, "resume", cmd_jobs_resume,
                 help="resume a job whose process died (checkpointed units are kept)")
-    c.add_argument("id", type=int)
-    c.add_argument("--workers", type=int, default=2)
-    c.add_argument("--background", action="store_true")
+    c.add_argument("id", type=int, help="job id (partgrasp jobs list)")
+    c.add_argument("--workers", type=non_negative_int, default=2,
+                   help="worker processes (default 2; 0 = run in this process)")
+    c.add_argument("--background", action="store_true",
+                   help="resume it in a detached process and return at once")
     add_backend_options(c)

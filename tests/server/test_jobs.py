@@ -135,6 +135,41 @@ def test_cancel_and_bad_kind(tmp_path):
         jobs.create_job(home, "evaluate", {"category": "teapot"})
 
 
+def test_background_jobs_get_the_workers_and_ray_address_asked_for(tmp_path, monkeypatch):
+    home = _make_home(tmp_path / "bg", n=1)
+    started = []
+
+    class Popen:  # records the detached runner's command line instead of starting it
+        def __init__(self, argv, **kw):
+            started.append(argv)
+
+    monkeypatch.setattr(jobs.subprocess, "Popen", Popen)
+    assert cli.main(["--home", str(home), "weights", "fit", "--background", "--workers", "0",
+                     "--ray-address", "10.0.0.1:6379"]) == 0
+    assert cli.main(["--home", str(home), "jobs", "resume", "1", "--background",
+                     "--workers", "3"]) == 0
+    assert started[0][-6:] == ["--backend", "process", "--workers", "0",
+                               "--ray-address", "10.0.0.1:6379"]
+    assert started[1][-4:] == ["--backend", "process", "--workers", "3"]
+    with pytest.raises(ValueError, match="workers must be >= 0"):
+        jobs.spawn(home, 1, workers=-1)
+
+
+def test_a_negative_worker_count_is_refused_before_any_job_is_recorded(tmp_path, capsys):
+    home = _make_home(tmp_path / "neg", n=1)
+    for argv in (["weights", "fit", "--background", "--workers", "-1"],
+                 ["jobs", "resume", "1", "--workers", "two"]):
+        with pytest.raises(SystemExit) as info:
+            cli.main(["--home", str(home), *argv])
+        assert info.value.code == 2
+        assert "argument --workers:" in capsys.readouterr().err
+    with open_store(home) as store:
+        assert store.list_jobs() == []
+    with pytest.raises(SystemExit) as info:  # the detached runner checks it too
+        jobs.main([str(home), "1", "--workers", "-2"])
+    assert info.value.code == 2
+
+
 def test_ray_backend_gives_the_process_pool_result(tmp_path):
     homes = [_make_home(tmp_path / b, n=2) for b in ("proc", "ray")]
     params = {"category": "hammer", "grasps_per_instance": 1}
