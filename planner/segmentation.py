@@ -99,7 +99,7 @@ class Tolerances:
     fit_samples: int = 5000
     mixture_tol: float = 1e-4
     expansion_sweeps: int = -1
-    coarse_min_faces: int = 8000
+    coarse_min_faces: int = 6000
     coarse_clusters: int = 1000
     coarse_merge_cost: float = 4.0
     band_rings: int = 4
