@@ -926,18 +926,19 @@ class _MeshTerms:
     adjacency: np.ndarray  # (E, 2) face pairs sharing an edge
     dihedral: np.ndarray  # (E,) dihedral_cost
     windows: sdf_mod.RingWindows | None = None  # CGAL's smoothing windows, CGAL mode only
-    centroid: np.ndarray | None = None  # (F, 3); these four only in the weighted mode
+    # the weighted mode's
+    centroid: np.ndarray | None = None  # (F, 3)
     area: np.ndarray | None = None  # (F,)
     edge_length: np.ndarray | None = None  # (E,)
     centroid_distance: np.ndarray | None = None  # (E,)
-    clusters: FaceClusters | None = None  # the two-level cut's, large meshes only
+    clusters: FaceClusters | None = None  # the two-level cut's (coarse_min_faces or more)
 
 
 def _mesh_terms(vertices, faces, *, weighted: bool) -> _MeshTerms:
     adjacency, shared = sdf_mod.face_adjacency(faces, return_edges=True)
     dihedral = dihedral_cost(vertices, faces, adjacency, shared)
     if not weighted:
-        return _MeshTerms(adjacency, dihedral, sdf_mod.ring_windows(len(faces), adjacency))
+        return _MeshTerms(adjacency, dihedral, windows=sdf_mod.ring_windows(len(faces), adjacency))
     tri = vertices[faces]
     centroid = tri.mean(axis=1)
     length = np.linalg.norm(vertices[shared[:, 0]] - vertices[shared[:, 1]], axis=1)
@@ -946,7 +947,8 @@ def _mesh_terms(vertices, faces, *, weighted: bool) -> _MeshTerms:
     clusters = None
     if len(faces) >= TOL.coarse_min_faces:
         clusters = face_clusters(adjacency, centroid=centroid, area=area, merge_cost=dihedral)
-    return _MeshTerms(adjacency, dihedral, None, centroid, area, length, dist, clusters)
+    return _MeshTerms(adjacency, dihedral, centroid=centroid, area=area, edge_length=length,
+                      centroid_distance=dist, clusters=clusters)
 
 
 # ----------------------------------------------------------------------------
