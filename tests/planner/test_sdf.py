@@ -245,12 +245,19 @@ def test_an_error_here_reaches_the_caller():
             sdf.map_chunks(lambda c: c * 1.0, chunks, 4, workers=workers, meanwhile=boom)
 
 
-def test_sdf_is_the_same_with_one_or_two_workers():
+@pytest.mark.parametrize("holes", [False, True])
+def test_sdf_is_the_same_with_one_or_two_workers(holes):
     m = _cylinder(subdiv=3)  # > fork_rays rays: two workers split over a forked process
+    if holes:  # and an open sheet beside it: its rays escape, its faces get no value (NaN)
+        sheet = trimesh.creation.box(extents=[0.1, 0.1, 0.1]).subdivide().subdivide()
+        sheet.update_faces(sheet.face_normals[:, 2] > 0.5)
+        sheet.apply_translation([0.3, 0.0, 0.0])
+        m = trimesh.util.concatenate([m, sheet])
     assert len(m.faces) * 25 >= sdf.TOL.fork_rays
     one = sdf.compute_sdf(m.vertices, m.faces, workers=1)
     two = sdf.compute_sdf(m.vertices, m.faces, workers=2)
     np.testing.assert_array_equal(one, two)
+    assert np.isnan(one).any() == holes and np.isfinite(one).any()
 
 
 def test_bilateral_smooth_split_over_a_forked_process_gives_the_same_values():
