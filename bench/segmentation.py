@@ -94,7 +94,7 @@ def main() -> None:
                     s = seg.segment_mesh(v, f, p)
                     dt = time.perf_counter() - t
                     walls.append(dt)
-                    sdf_mod._reap_exited(block=True)  # so that its CPU time is counted
+                    sdf_mod.reap_children(block=True)  # so that its CPU time is counted
                     # a forked process shares the rays: count its CPU too
                     dc = time.process_time() - c + children_cpu() - k
                     if best is None or dt < best:

@@ -335,11 +335,17 @@ def map_chunks(
     """
     import mmap
 
-    _reap_exited()
-    if workers < 2 or len(chunks) < 2 or not _can_fork():
+    def here() -> np.ndarray:  # everything in this process
         if meanwhile is not None:
             meanwhile()
-        return _fill(run, chunks, np.full(size, np.nan))
+        out = np.full(size, np.nan)
+        for c in chunks:
+            out[c] = run(c)
+        return out
+
+    reap_children()
+    if workers < 2 or len(chunks) < 2 or not _can_fork():
+        return here()
     n = len(chunks)
     # one anonymous shared mapping: per chunk 0 free / 1 taken here / 2 taken by
     # the child / 3 finished by the child, then the values
@@ -356,9 +362,7 @@ def map_chunks(
             os.close(r_fd)
             os.close(w_fd)
             log.info("SDF: cannot fork (%s); one process", e)
-            if meanwhile is not None:
-                meanwhile()
-            return _fill(run, chunks, np.full(size, np.nan))
+            return here()
         if pid == 0:  # child: no logging, no imports, only numpy and what run uses
             status = 1
             try:
@@ -418,11 +422,14 @@ _unreaped: list[int] = []
 
 def _reap_later(pid: int) -> None:
     _unreaped.append(pid)
-    _reap_exited()
+    reap_children()
 
 
-def _reap_exited(block: bool = False) -> None:
-    """Reap the children in ``_unreaped`` that have exited (all, waiting, with ``block``)."""
+def reap_children(block: bool = False) -> None:
+    """Reap :func:`map_chunks`' finished children that have exited (all, waiting, with ``block``).
+
+    Their CPU time counts in ``RUSAGE_CHILDREN`` only once they are reaped.
+    """
     for pid in list(_unreaped):
         try:
             done, _ = os.waitpid(pid, 0 if block else os.WNOHANG)
@@ -432,13 +439,7 @@ def _reap_exited(block: bool = False) -> None:
             _unreaped.remove(pid)
 
 
-atexit.register(_reap_exited, block=True)
-
-
-def _fill(run, chunks: list[np.ndarray], out: np.ndarray) -> np.ndarray:
-    for c in chunks:
-        out[c] = run(c)
-    return out
+atexit.register(reap_children, block=True)
 
 
 def _embree_scene(vertices: np.ndarray, faces: np.ndarray):

@@ -208,7 +208,7 @@ def test_chunks_shared_with_a_forked_process_give_the_serial_result_and_survive_
 
     got = sdf.map_chunks(child_dies, chunks, 45, workers=2, timeout=5.0)
     np.testing.assert_array_equal(got, want)
-    sdf._reap_exited(block=True)  # no child is left behind
+    sdf.reap_children(block=True)  # no child is left behind
     assert sdf._unreaped == [] and len(children) == 3
     for pid in children:
         with pytest.raises(ChildProcessError):
