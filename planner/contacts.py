@@ -99,3 +99,39 @@ class Contacts:
     def fingers(self) -> int:
         """Number of distinct known links that touch (unknown links ``-1`` not counted)."""
         return int(np.unique(self.link[self.link >= 0]).size)
+
+
+
+def part_touch(points: np.ndarray, mesh: Any, part_faces: np.ndarray) -> float:
+    """Fraction of contact points that lie on a part of the object.
+
+    Each point is assigned to the face of ``mesh`` nearest to it; the result is
+    the share of points whose face belongs to the part. A grasp stored for a
+    part should touch mostly that part: a template of a mug's body that closes
+    on the handle of most instances is not a body grasp.
+
+    Args:
+        points: (N, 3) float, contact points, metres, object frame.
+        mesh: the object as a ``trimesh.Trimesh`` (its face tree is built once
+            and cached by trimesh, so pass the same mesh for repeated calls,
+            e.g. :attr:`planner.sim.GraspSim.mesh`).
+        part_faces: (F,) bool mask or (K,) int indices of the part's faces.
+
+    Returns:
+        float in [0, 1]; 0.0 when there are no points.
+    """
+    import trimesh
+
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return 0.0
+    n_faces = len(mesh.faces)
+    mask = np.asarray(part_faces)
+    if mask.dtype != bool:
+        idx = mask.astype(np.int64)
+        mask = np.zeros(n_faces, dtype=bool)
+        mask[idx] = True
+    if mask.shape != (n_faces,):
+        raise ValueError(f"part_faces mask must have shape ({n_faces},), got {mask.shape}")
+    _, _, tri = trimesh.proximity.closest_point(mesh, pts)
+    return float(mask[np.asarray(tri, dtype=np.int64)].mean())
