@@ -11,7 +11,7 @@ With CGAL's own data and edge costs it prints the energy
 - CGAL's result with its default MaxFlow back-end (what cgal-ref returns),
 - CGAL's result with its boost Boykov-Kolmogorov back-end,
 - ``planner.segmentation.alpha_expansion_cgal`` (MaxFlow behaviour and boost
-  behaviour) and gco's alpha expansion on the same costs,
+  behaviour) and the default mode's alpha expansion on the same costs,
 
 and checks the explanation: CGAL's bundled MaxFlow ``Graph::clear()`` does not
 reset the accumulated ``flow``, so every move after the first reports a cut
@@ -96,7 +96,7 @@ def main() -> None:
 
             ours_mf = seg.alpha_expansion_cgal(u, e, w, d["init"])
             ours_bk = seg.alpha_expansion_cgal(u, e, w, d["init"], maxflow_backend=False)
-            gco_lab = seg.alpha_expansion(u, e, w, d["init"])
+            full_lab = seg.alpha_expansion(u, e, w, d["init"])
             changed = d["labels_cgal"] != d["init"]
             print(f"hammer, {len(d['sdf'])} faces, {len(e)} edges, k={u.shape[1]}")
             rows = [
@@ -105,7 +105,7 @@ def main() -> None:
                 ("CGAL, boost BK back-end", d["labels_boost"]),
                 ("ours, alpha_expansion_cgal (MaxFlow behaviour)", ours_mf),
                 ("ours, alpha_expansion_cgal(maxflow_backend=False)", ours_bk),
-                ("ours, gco alpha expansion (default mode's solver)", gco_lab),
+                ("ours, alpha expansion (default mode's solver)", full_lab),
             ]
             for name, lab in rows:
                 same = np.mean(lab == d["labels_cgal"])

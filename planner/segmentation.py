@@ -27,7 +27,7 @@ Two modes (:class:`SegmentationParams`):
   face.
 - the default, area- and length-weighted mode gives the same energy whatever
   the triangulation and minimises it properly (a mixture fitted by EM to
-  convergence, gco's converged alpha expansion): coarse meshes are first
+  convergence, a converged alpha expansion): coarse meshes are first
   subdivided for the SDF (results go back to the input faces), the SDF is
   smoothed by a metric diffusion, the mixture is fitted to an area-proportional
   sample of faces, a face's data term is multiplied by its area and an edge's
@@ -50,6 +50,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from planner import graph_cut
 from planner import sdf as sdf_mod
 
 log = logging.getLogger(__name__)
@@ -67,18 +68,16 @@ class Tolerances:
     """Numeric constants of the clustering stages, in one place.
 
     ``probability`` and ``angle`` floor the values whose ``-log`` is taken (CGAL's
-    5e-6). ``gco_max_term`` is the integer the largest energy term is scaled
-    to for gco, which works on int32 terms. ``em_threshold`` and
+    5e-6). ``em_threshold`` and
     ``em_iterations`` are CGAL's EM stopping rule (relative log-likelihood
     gain, at most 10 iterations), ``kmeans_iterations`` its k-means limit.
     ``fit_samples``: faces drawn for the default mode's mixture;
     ``mixture_tol``: its EM stops when the mean log-likelihood per sample
     gains less than this.
     ``expansion_sweeps``: sweeps over all labels of the default mode's alpha
-    expansion (gco), -1 until convergence. One sweep saves about 40% of the
-    graph cut (0.5 s of 1.7 s on a 50k-face hammer) and changed the energy by
-    at most 0.1%, but cost part-mapping accuracy on flashlights of the
-    generated data set (0.978 -> 0.941, seed 0), so the default converges.
+    expansion, -1 until convergence. One sweep changed the energy by at most
+    0.1%, but cost part-mapping accuracy on flashlights of the generated data
+    set, so the default converges.
     ``coarse_*`` and ``band_*``: the default mode's two-level graph cut
     (:func:`alpha_expansion_two_level`) on meshes of at least
     ``coarse_min_faces`` faces: faces are grouped in about ``coarse_clusters``
@@ -92,7 +91,6 @@ class Tolerances:
 
     probability: float = 5e-6
     angle: float = 5e-6
-    gco_max_term: int = 1 << 18
     em_threshold: float = 1e-3
     em_iterations: int = 10
     kmeans_iterations: int = 10
@@ -507,7 +505,7 @@ def alpha_expansion_cgal(
     graph: face ``i`` gets t-links ``(unary[i, alpha], unary[i, l_i])``
     (``DBL_MAX`` to the sink if ``l_i = alpha``), an edge between equal labels
     other than ``alpha`` a symmetric link, an edge between different labels an
-    extra node. Max flows are PyMaxflow's Boykov-Kolmogorov solver.
+    extra node. Minimum cuts are :func:`planner.graph_cut.min_cut`'s.
 
     ``maxflow_backend=True`` (CGAL's default, ``Alpha_expansion_MaxFlow_tag``)
     reproduces that back-end's behaviour: its ``Graph::clear()`` does not reset
@@ -530,15 +528,12 @@ def alpha_expansion_cgal(
     -------
     labels : (F,) int64
     """
-    import maxflow
-
     f, k = unary.shape
     lab = np.asarray(init_labels, dtype=np.int64).copy()
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     w = np.asarray(edge_weights, dtype=np.float64)
-    big = np.finfo(np.float64).max
     rows = np.arange(f)
-    min_cut = big
+    min_cut = np.inf
     success = True
     while success:
         success = False
@@ -547,25 +542,21 @@ def alpha_expansion_cgal(
             same = l1 == l2
             ii = np.flatnonzero(same & (l1 != alpha))
             diff = np.flatnonzero(~same)
-            g = maxflow.GraphFloat(f + len(diff), len(ii) + 2 * len(diff))
-            g.add_nodes(f + len(diff))
-            g.add_grid_tedges(rows, unary[:, alpha], np.where(lab == alpha, big, unary[rows, lab]))
-            g.add_edges(e[ii, 0], e[ii, 1], w[ii], w[ii])
-            if len(diff):
-                aux = f + np.arange(len(diff))
-                wd = w[diff]
-                w1 = np.where(l1[diff] == alpha, 0.0, wd)
-                w2 = np.where(l2[diff] == alpha, 0.0, wd)
-                g.add_edges(aux, e[diff, 0], w1, w1)
-                g.add_edges(aux, e[diff, 1], w2, w2)
-                g.add_grid_tedges(aux, np.zeros(len(diff)), wd)
-            flow = g.maxflow()
-            if min_cut - flow <= flow * 1e-10:
+            aux = f + np.arange(len(diff))
+            wd = w[diff]
+            w1 = np.where(l1[diff] == alpha, 0.0, wd)
+            w2 = np.where(l2[diff] == alpha, 0.0, wd)
+            cut = graph_cut.min_cut(
+                np.r_[unary[:, alpha], np.zeros(len(diff))],
+                np.r_[np.where(lab == alpha, np.inf, unary[rows, lab]), wd],
+                np.concatenate([e[ii], np.column_stack([aux, e[diff, 0]]),
+                                np.column_stack([aux, e[diff, 1]])]),
+                np.r_[w[ii], w1, w2])
+            if min_cut - cut.value <= cut.value * 1e-10:
                 continue
-            min_cut = flow
+            min_cut = cut.value
             success = True
-            sink = np.asarray(g.get_grid_segments(rows), dtype=bool)
-            lab[(lab != alpha) & sink] = alpha
+            lab[(lab != alpha) & cut.sink[:f]] = alpha
             if maxflow_backend:
                 # later moves report (accumulated flow) > min_cut and are all rejected
                 return lab
@@ -622,12 +613,11 @@ def alpha_expansion(
     init_labels: np.ndarray,
     tol: Tolerances = TOL,
 ) -> np.ndarray:
-    """Potts-model alpha-expansion graph cut with gco (Boykov-Kolmogorov max-flow).
+    """Potts-model alpha-expansion graph cut (:func:`planner.graph_cut.alpha_expansion`).
 
-    Runs ``tol.expansion_sweeps`` sweeps over the labels to lower
-    ``sum_i unary[i, l_i] + sum_(i,j) w_ij [l_i != l_j]``. Terms are scaled
-    to int32 (largest term ``gco_max_term``) because gco optimises integer
-    energies.
+    Runs at most ``tol.expansion_sweeps`` sweeps over the labels (-1: until a
+    sweep lowers nothing) to lower
+    ``sum_i unary[i, l_i] + sum_(i,j) w_ij [l_i != l_j]``.
 
     Parameters
     ----------
@@ -640,38 +630,8 @@ def alpha_expansion(
     -------
     labels : (F,) int64
     """
-    import gco
-
-    f, k = unary.shape
-    if k == 1:
-        return np.zeros(f, dtype=np.int64)
-    top = max(float(unary.max()), float(edge_weights.max()) if len(edge_weights) else 0.0)
-    scale = tol.gco_max_term / max(top, 1e-300)
-    # gco starts every site at label 0 and sets others one call per site: make
-    # the most frequent initial label gco's label 0 (labels are permuted back)
-    init0 = np.asarray(init_labels, dtype=np.int64)
-    order = np.argsort(-np.bincount(init0, minlength=k), kind="stable")
-    rank = np.empty(k, dtype=np.int64)
-    rank[order] = np.arange(k)
-    init = rank[init0]
-    unary = unary[:, order]
-    # gco reads the raw buffer row by row: the arrays must be C-contiguous
-    u = np.ascontiguousarray(np.rint(unary * scale), dtype=np.intc)
-    w = np.ascontiguousarray(np.rint(np.asarray(edge_weights) * scale), dtype=np.intc)
-    gc = gco.GCO()
-    gc.create_general_graph(f, k, False)
-    try:
-        gc.set_data_cost(u)
-        if len(edges):
-            gc.set_all_neighbors(edges[:, 0].astype(np.intc), edges[:, 1].astype(np.intc), w)
-        gc.set_smooth_cost((1 - np.eye(k)).astype(np.intc))
-        for i in np.flatnonzero(init != 0):  # gco starts every site at label 0
-            gc.init_label_at_site(int(i), int(init[i]))
-        gc.expansion(tol.expansion_sweeps)
-        labels = np.asarray(gc.get_labels(), dtype=np.int64)
-    finally:
-        gc.destroy_graph()
-    return order[labels]
+    return graph_cut.alpha_expansion(unary, edges, edge_weights, init_labels,
+                                     sweeps=tol.expansion_sweeps)
 
 
 @dataclass(frozen=True)
@@ -753,7 +713,7 @@ def alpha_expansion_two_level(
     merge_cost: np.ndarray | None = None,
     tol: Tolerances = TOL,
 ) -> np.ndarray:
-    """Potts alpha expansion (gco) on face clusters, then on a band of faces around their cut.
+    """Potts alpha expansion on face clusters, then on a band of faces around their cut.
 
     The default mode's energy is area- and length-weighted, so a coarser
     partition of the surface carries the same energy: a labelling constant on
@@ -762,7 +722,7 @@ def alpha_expansion_two_level(
     :func:`face_clusters` (creases stay cluster borders). The converged
     expansion on the clusters, started from each cluster's cheapest label, is
     carried to the faces; then the faces within ``band_rings`` rings of a
-    label change are optimised again (gco, converged) with the faces outside
+    label change are optimised again (converged) with the faces outside
     the band held fixed, their edges into the band turned into data costs.
     While the refinement changes a face at the band's edge, the band is
     doubled and refined again (``band_rounds``).

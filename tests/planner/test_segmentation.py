@@ -204,7 +204,7 @@ def _potts_energy(unary, edges, w, lab):
     return unary[np.arange(len(lab)), lab].sum() + w[lab[edges[:, 0]] != lab[edges[:, 1]]].sum()
 
 
-def test_two_level_graph_cut_finds_the_split_and_gcos_labels():
+def test_two_level_graph_cut_finds_the_split_and_the_full_cuts_labels():
 
     v, f = hammer(10000)
     m = seg._mesh_terms(v, f, weighted=True)
