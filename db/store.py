@@ -335,6 +335,43 @@ class Store:
             ),
         )
 
+    def part_name_uses(self, category: str, name: str) -> dict[str, int]:
+        """What refers to part ``name`` of ``category``: counts of ``parts`` (labelled parts
+        of any segmentation, current or kept for undo), ``grasps``, ``templates`` and
+        ``ground_truth`` (objects whose generated ground truth names it); only non-zero counts.
+        """
+        with self._lock:
+            r = self._one(
+                "SELECT"
+                " (SELECT COUNT(*) FROM parts p JOIN objects o ON o.id = p.object_id"
+                "  WHERE o.category = ?1 AND p.name = ?2) AS parts,"
+                " (SELECT COUNT(*) FROM grasps g JOIN objects o ON o.id = g.object_id"
+                "  WHERE o.category = ?1 AND g.part_name = ?2) AS grasps,"
+                " (SELECT COUNT(*) FROM templates t WHERE t.category = ?1 AND t.part_name = ?2)"
+                "  AS templates,"
+                " (SELECT COUNT(*) FROM objects o WHERE o.category = ?1"
+                "  AND o.gt_part_names IS NOT NULL AND EXISTS (SELECT 1 FROM"
+                "  json_each(o.gt_part_names) j WHERE j.value = ?2)) AS ground_truth",
+                (category, name),
+            )
+        return {k: int(r[k]) for k in r.keys() if r[k]}
+
+    def remove_category_part(self, category: str, name: str) -> dict[str, int]:
+        """Delete part ``name`` from the vocabulary of ``category`` if nothing refers to it.
+
+        Returns :meth:`part_name_uses` as checked inside the same transaction:
+        empty means the name was removed, otherwise nothing changed.
+        ``NotFound`` if the category or the part name is not stored.
+        """
+        with self.transaction():
+            if name not in self.get_category(category).part_names:
+                raise NotFound(f"{category!r} has no part name {name!r}")
+            uses = self.part_name_uses(category, name)
+            if not uses:
+                self._exec("DELETE FROM category_parts WHERE category = ? AND name = ?",
+                           (category, name))
+            return uses
+
     # ----------------------------------------------------------------- objects
 
     def add_object(

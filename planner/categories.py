@@ -14,6 +14,7 @@ the segmentation's part mapping and the grasp templates:
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 FUNCTIONAL_LABELS = ("action", "attention", "handle", "container", "none")
@@ -21,6 +22,29 @@ FUNCTIONAL_LABELS = ("action", "attention", "handle", "container", "none")
 
 TASKS = ("handover", "use", "pour", "store")
 """Tasks that the built-in categories know about; tutors may add others."""
+
+NAME_MAX_LENGTH = 64
+"""Longest name of a category, part, task or hand."""
+NAME_PATTERN = r"^[A-Za-z0-9_.\-]+$"
+"""Characters a name may hold: letters, digits, ``_``, ``.`` and ``-`` (no spaces, no markup)."""
+MAX_PARTS = 64
+"""Most part names in a category's vocabulary (and parts in one labelling)."""
+
+_NAME_RE = re.compile(NAME_PATTERN)
+
+
+def check_name(name: object, what: str = "name") -> str:
+    """``name`` if it follows the name rule (:data:`NAME_PATTERN`, 1 to :data:`NAME_MAX_LENGTH`
+    characters), else ``ValueError`` saying why. The REST models and the UI both use this rule.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"give the {what}")
+    if len(name) > NAME_MAX_LENGTH:
+        raise ValueError(f"the {what} is {len(name)} characters long; at most "
+                         f"{NAME_MAX_LENGTH} are allowed")
+    if not _NAME_RE.fullmatch(name):  # fullmatch: "$" alone lets a final newline through
+        raise ValueError(f"the {what} may hold only letters, digits, '_', '.' and '-'")
+    return name
 
 
 @dataclass(frozen=True)

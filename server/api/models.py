@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from planner.categories import MAX_PARTS, NAME_MAX_LENGTH, NAME_PATTERN
 from planner.geometry import GeometryTolerances, is_rotation, matrix_from_pose, normalize_quat
 
 MAX_COORD_M = 100.0
@@ -33,7 +34,8 @@ _AXES_TOL = GeometryTolerances(rigid_atol=1e-3)
 
 Coord = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M, allow_inf_nan=False)]
 QuatComponent = Annotated[float, Field(ge=-1.01, le=1.01, allow_inf_nan=False)]
-Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.\-]+$")]
+Name = Annotated[str, Field(min_length=1, max_length=NAME_MAX_LENGTH, pattern=NAME_PATTERN)]
+"""A category, part, task or hand name (the rule is ``planner.categories.check_name``'s)."""
 MeshFormat = Literal["ply", "obj", "stl", "off", "glb"]
 Units = Literal["m", "cm", "mm"]
 
@@ -291,7 +293,7 @@ class PartsUpdate(_Model):
     """New labels for an object's current segmentation, with the version they were read at."""
 
     version: int = Field(ge=1, le=2**31)
-    parts: list[PartIn] = Field(max_length=64)
+    parts: list[PartIn] = Field(max_length=MAX_PARTS)
 
 
 # -- templates ----------------------------------------------------------------
