@@ -66,20 +66,42 @@ class Browser:
         if self.profile_dir is not None:  # a few MB per run otherwise left in /tmp
             shutil.rmtree(self.profile_dir, ignore_errors=True)
 
-    def open(self, timeout_s: float = 60.0) -> float:
-        """Load the page and wait until the client's views are built; return the seconds."""
+    def open(self, key: str, timeout_s: float = 60.0) -> float:
+        """Load the page, log in with API key ``key`` and wait until the client's views are
+        built; return the seconds."""
         app = self.handle.app
         ready = threading.Event()
         app.listen("client_ready", lambda cid, cv: ready.set())
         t0 = time.perf_counter()
-        self.page.goto(self.handle.url)
-        self.page.wait_for_selector("canvas", timeout=timeout_s * 1000)
+        self.connect(timeout_s)
+        self.login(key, timeout_s)
         if not ready.wait(timeout_s):
-            raise TimeoutError("the browser did not connect")
-        self.client_id = next(iter(app.clients))
+            raise TimeoutError("the login did not build the views")
         self.views = app.clients[self.client_id]
         self.dismiss_notifications()
         return time.perf_counter() - t0
+
+    def connect(self, timeout_s: float = 60.0) -> None:
+        """Load the page and wait until the server shows it the login form."""
+        app = self.handle.app
+        connected: list[int] = []
+        app.listen("client_connected", connected.append)
+        self.page.goto(self.handle.url)
+        self.page.wait_for_selector("canvas", timeout=timeout_s * 1000)
+        (self.client_id,) = wait_for(  # a tuple: client id 0 is falsy
+            lambda: connected and connected[-1] in app.clients and (connected[-1],), timeout_s)
+
+    def login(self, key: str, timeout_s: float = 30.0) -> None:
+        """Type ``key`` into the login form and press "Log in", as a user does.
+
+        viser sends typed text and clicks through one throttled queue, where a
+        click right after the text can replace it: wait until the server holds
+        the typed key before clicking.
+        """
+        cv = self.handle.app.clients[self.client_id]
+        self.text_input("API key").fill(key)
+        wait_for(lambda: cv.login_form and cv.login_form[1].value == key, timeout_s)
+        self.click_button("Log in")
 
     def dismiss_notifications(self) -> None:
         """Close the "Software WebGL rendering detected" notice so it cannot swallow clicks."""
@@ -156,6 +178,12 @@ class Browser:
             if p == root and root is not None:
                 total += ticks[pid]
         return total / os.sysconf("SC_CLK_TCK")
+
+    def text_input(self, label: str):
+        """The ``<input>`` of viser's text field ``label`` (its label is no ``<label>``)."""
+        row = self.page.locator(".mantine-Flex-root").filter(
+            has=self.page.get_by_text(label, exact=True))
+        return row.locator("input").first
 
     def click_world(self, point_world) -> None:
         x, y = self.project(point_world)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from annotator.markup import escape
 from annotator.proposal import segment_features
 from annotator.scene import (
     SegmentedMesh,
@@ -29,8 +30,8 @@ class CategoryView:
 
     ROOT = "/category"
 
-    def __init__(self, app, client) -> None:
-        self.app, self.client, self.store = app, client, app.store
+    def __init__(self, app, client, access) -> None:
+        self.app, self.client, self.store, self.access = app, client, app.store, access
         self.meshes: list[SegmentedMesh] = []
         self.labels: list = []
         gui = client.gui
@@ -100,9 +101,10 @@ class CategoryView:
         lines = ["| object | status | parts (height) |", "|---|---|---|"]
         for r in rows:
             cells = ", ".join(
-                (f"**{n} {z:.2f} (?)**" if (r["object"], n) in flagged else f"{n} {z:.2f}")
+                (f"**{escape(n)} {z:.2f} (?)**" if (r["object"], n) in flagged
+                 else f"{escape(n)} {z:.2f}")
                 for n, z in r["parts"].items()) or "-"
-            lines.append(f"| {r['object']} | {r['status']} | {cells} |")
+            lines.append(f"| {escape(r['object'])} | {escape(r['status'])} | {cells} |")
         self.table_md.content = "\n".join(lines)
         self.rows, self.flagged = rows, flagged
         return rows

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from annotator.markup import escape
 from annotator.scene import (
     SegmentedMesh,
     closed_outward,
@@ -118,14 +119,14 @@ def _part_names(store, seg) -> list[str | None]:
 
 
 class GraspView:
-    """Grasps (or templates) of one part of one object, for one client."""
+    """Grasps (or templates) of one part of one object, for one client (read-only)."""
 
     ROOT = "/grasps"
 
-    def __init__(self, app, client) -> None:
+    def __init__(self, app, client, access) -> None:
         from server import pipeline
 
-        self.app, self.client, self.store = app, client, app.store
+        self.app, self.client, self.store, self.access = app, client, app.store, access
         self.shown: list[ShownGrasp] = []
         self.hand_handles: list = []
         self.extra: list = []
@@ -308,7 +309,7 @@ class GraspView:
                 val = "yes" if val else "no"
             elif isinstance(val, float):
                 val = f"{val:.4g}"
-            lines.append(f"- {k}: {val}")
+            lines.append(f"- {k}: {val}")  # our keys, stored numbers: no user text
         self.info_md.content = "\n".join(lines)
         self._draw_contacts()
         return self.info_md.content
@@ -401,14 +402,14 @@ def transfer_template(store, template_id: int) -> list[TransferOutcome]:
 
 
 class TransferView:
-    """A template applied to every instance of its category, for one client."""
+    """A template applied to every instance of its category, for one client (stores nothing)."""
 
     ROOT = "/transfer"
 
-    def __init__(self, app, client) -> None:
+    def __init__(self, app, client, access) -> None:
         from server import pipeline
 
-        self.app, self.client, self.store = app, client, app.store
+        self.app, self.client, self.store, self.access = app, client, app.store, access
         self.meshes: list = []
         self.handles: list = []
         self.visible = False
@@ -472,12 +473,13 @@ class TransferView:
                 f"{self.ROOT}/labels/{o.object_id}", f"{o.object_name}: {o.outcome}",
                 position=tuple(pos + [0.0, 0.0, v[:, 2].max() + 0.05]), visible=self.visible)
             self.meshes += [m, h, lab]
-            lines.append(f"| {o.object_name} | {o.outcome} | {o.epsilon:.4f} |")
+            lines.append(f"| {escape(o.object_name)} | {o.outcome} | {o.epsilon:.4f} |")
         if self.outcomes and self.visible:
             frame_camera(self.client, (0.0, -0.1, 0.0), (x, 0.1, 0.3), direction=(0.0, -1.5, 0.5))
         n_ok = sum(o.outcome == "success" for o in self.outcomes)
         lines.append(f"\n**{n_ok} / {len(self.outcomes)}** instances succeed "
-                     f"(template {template_id}, {t.part_name}, T = {t.transferability:.3f}).")
+                     f"(template {template_id}, {escape(t.part_name)}, "
+                     f"T = {t.transferability:.3f}).")
         self.table_md.content = "\n".join(lines)
         return self.outcomes
 

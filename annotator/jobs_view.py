@@ -3,7 +3,9 @@
 Jobs run in their own processes (``server.jobs.start_job``); this view only
 reads their rows from the store. While the view is shown, a thread refreshes
 the list every :data:`REFRESH_S` seconds: one progress bar and a cancel
-button per unfinished job, the last few finished ones below.
+button per unfinished job, the last few finished ones below. Starting and
+cancelling need a tutor key, re-checked when the button is pressed (the view
+is only offered to tutor and admin keys).
 """
 
 from __future__ import annotations
@@ -11,21 +13,26 @@ from __future__ import annotations
 import logging
 import threading
 
+from annotator.access import requires
+from annotator.markup import escape
+
 log = logging.getLogger(__name__)
 
 REFRESH_S = 1.0
 """Seconds between refreshes of the job list while the view is shown."""
 SHOW_FINISHED = 5
 """Finished jobs listed under the running ones."""
+MAX_PER_PART = 10_000
+"""Most templates per part a build may ask for (the number field's end)."""
 
 
 class JobsView:
     """Start, follow and cancel background jobs, for one client."""
 
-    def __init__(self, app, client) -> None:
+    def __init__(self, app, client, access) -> None:
         from server import pipeline
 
-        self.app, self.client, self.store = app, client, app.store
+        self.app, self.client, self.store, self.access = app, client, app.store, access
         self.visible = False
         self.job_widgets: dict[int, tuple] = {}
         self._stop = threading.Event()
@@ -40,7 +47,7 @@ class JobsView:
             self.category_dd = gui.add_dropdown("Category", cats, initial_value=cats[0])
             self.hand_dd = gui.add_dropdown("Hand", hands, initial_value=hands[0])
             self.per_part = gui.add_number("Templates per part", initial_value=10, min=1,
-                                           max=10_000, step=1)
+                                           max=MAX_PER_PART, step=1)
             self.labels_dd = gui.add_dropdown("Labels", ("ground-truth", "stored"),
                                               initial_value="stored")
             self.build_btn = gui.add_button("Start template build")
@@ -57,13 +64,22 @@ class JobsView:
             p["per_part"] = int(self.per_part.value)
         return p
 
+    def refuse(self, message: str) -> None:
+        """The answer of a handler the client's key may not run (see ``requires``)."""
+        self.client.add_notification("Not allowed", message, color="red",
+                                     auto_close_seconds=8.0)
+
+    @requires("tutor")
     def start(self, kind: str) -> int | None:
         """Start a job of ``kind`` with the chosen parameters; return its id."""
         from server import jobs
 
         try:
-            job_id = jobs.start_job(self.app.store_path, kind, self.params(kind))
-        except (ValueError, KeyError) as err:
+            params = self.params(kind)
+            if not 1 <= params.get("per_part", 1) <= MAX_PER_PART:
+                raise ValueError(f"templates per part must lie in 1..{MAX_PER_PART}")
+            job_id = jobs.start_job(self.app.store_path, kind, params)
+        except (ValueError, KeyError, OverflowError) as err:
             self.client.add_notification("Cannot start", str(err), color="red",
                                          auto_close_seconds=8.0)
             return None
@@ -72,7 +88,8 @@ class JobsView:
         self.refresh()
         return job_id
 
-    def cancel(self, job_id: int) -> dict:
+    @requires("tutor")
+    def cancel(self, job_id: int) -> dict | None:
         """Ask job ``job_id`` to stop; return its status."""
         from server import jobs
 
@@ -92,7 +109,8 @@ class JobsView:
                         h.remove()
             for j in live:
                 frac = 0.0 if not j.progress_total else 100.0 * j.progress_done / j.progress_total
-                text = (f"**job {j.id}** {j.kind} ({j.params.get('category', '')}): {j.status}"
+                text = (f"**job {j.id}** {escape(j.kind)} "
+                        f"({escape(j.params.get('category', ''))}): {escape(j.status)}"
                         f", {j.progress_done}/{j.progress_total or '?'}"
                         + (" - cancelling" if j.cancel_requested else ""))
                 if j.id not in self.job_widgets:
@@ -108,8 +126,9 @@ class JobsView:
                     btn.disabled = j.cancel_requested
             done = [j for j in rows if j.finished][-SHOW_FINISHED:][::-1]
             self.finished_md.content = "\n".join(
-                [f"- job {j.id} {j.kind}: **{j.status}**"
-                 + (f" ({j.error})" if j.error else "") for j in done]) or "No finished jobs."
+                [f"- job {j.id} {escape(j.kind)}: **{escape(j.status)}**"
+                 + (f" ({escape(j.error, 200)})" if j.error else "") for j in done]
+            ) or "No finished jobs."
 
     def _loop(self) -> None:
         while not self._stop.wait(REFRESH_S):

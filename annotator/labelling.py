@@ -9,6 +9,13 @@ segment into the selected one, or ``brush`` the faces within the brush radius
 into the selected segment (click, or click-drag). Every edit is stored at once
 with the version the tutor read (see :mod:`annotator.state`).
 
+What a client sees depends on its key (:mod:`annotator.access`): a robot key
+gets the object, its labels and segment selection but no editing control; a
+tutor key the editing controls, each handler re-checking the key when it
+runs; an admin key also a control removing part names nothing uses. Every
+user string placed in the view's markdown goes through
+:func:`annotator.markup.escape`.
+
 The handlers (``click_face``, ``assign_part``, ``merge`` ...) are plain
 methods, so tests call them without a browser.
 """
@@ -21,15 +28,22 @@ import time
 
 import numpy as np
 
+from annotator.access import Access, requires
+from annotator.markup import escape
 from annotator.proposal import propose_parts
 from annotator.scene import SegmentedMesh, frame_camera, legend_html, segment_colors
 from annotator.state import TOL, EditResult, LabelSession
 from planner.categories import FUNCTIONAL_LABELS
+from planner.segmentation import SegmentationParams, segment_mesh
 
 log = logging.getLogger(__name__)
 
 CLICK_MODES = ("select", "merge", "brush")
 NO_PART = "(none)"
+MAX_CLUSTERS = 10
+"""Most clusters a re-run may ask for (the slider's end; a client may send any number)."""
+MESSAGE_SHOWN = 400
+"""Characters of an edit's message shown in the status line."""
 
 
 def object_label(obj) -> str:
@@ -43,14 +57,16 @@ class LabellingView:
     Args:
         app: the :class:`annotator.app.AnnotatorApp` (store, server, shared state).
         client: the ``viser.ClientHandle``.
-        folder_order: GUI order of the view's folder.
+        access: the client's :class:`annotator.access.Access` (what it may do).
     """
 
     ROOT = "/label"
 
-    def __init__(self, app, client) -> None:
-        self.app, self.client = app, client
+    def __init__(self, app, client, access: Access) -> None:
+        self.app, self.client, self.access = app, client, access
         self.store = app.store
+        self.editable = access.allows("tutor")  # which controls are built (handlers re-check)
+        self.admin = access.allows("admin")
         self.session: LabelSession | None = None
         self.selected: int | None = None
         self.mode = "select"
@@ -84,36 +100,48 @@ class LabellingView:
             self.reload_btn = gui.add_button("Reload")
             self.status_md = gui.add_markdown("Choose an object.")
             self.legend = gui.add_html("")
-            self.mode_bg = gui.add_button_group("Click", CLICK_MODES)
-            self.mode_md = gui.add_markdown("Click mode: **select**")
-            self.radius_sl = gui.add_slider("Brush radius (mm)", min=1, max=50, step=1,
-                                            initial_value=TOL.brush_radius_m * 1000)
             self.selected_md = gui.add_markdown("No segment selected.")
-            self.part_folder = gui.add_folder("Assign part")
             self.part_bg = None
-            self.new_part_txt = gui.add_text("New part name", initial_value="")
-            self.add_part_btn = gui.add_button("Add part name")
-            self.label_bg = gui.add_button_group("Functional label", FUNCTIONAL_LABELS)
-            self.prohibited_cb = gui.add_checkbox("Grasp prohibited", initial_value=False)
-            self.tasks_txt = gui.add_text("Tasks", initial_value="",
-                                          hint="comma separated, e.g. handover, use")
-            self.undo_btn = gui.add_button("Undo")
-            with gui.add_folder("Re-run segmentation", expand_by_default=False):
-                self.clusters_sl = gui.add_slider("Clusters", min=1, max=10, step=1,
-                                                  initial_value=5)
-                self.smoothing_sl = gui.add_slider("Smoothing", min=0.0, max=1.0, step=0.01,
-                                                   initial_value=0.26)
-                self.rerun_btn = gui.add_button("Re-run")
-                self.accept_btn = gui.add_button("Accept re-run", disabled=True)
-                self.discard_btn = gui.add_button("Discard re-run", disabled=True)
-            with gui.add_folder("Proposal", expand_by_default=False):
-                self.propose_btn = gui.add_button("Propose parts")
-                self.confirm_btn = gui.add_button("Confirm proposal", disabled=True)
-                self.proposal_md = gui.add_markdown("")
-
+            if self.editable:
+                self._build_edit_gui()
+            if self.admin:
+                self._build_admin_gui()
         self.category_dd.on_update(lambda _: self._guarded(self.refresh_objects))
         self.object_dd.on_update(lambda _: self._guarded(self._object_from_dropdown))
         self.reload_btn.on_click(lambda _: self.reload())
+        self.refresh_objects()
+        if self.session is not None:
+            self._rebuild_part_buttons()
+            self._update_status()
+
+    def _build_edit_gui(self) -> None:
+        """The tutor's controls (only built for a key that may label)."""
+        gui = self.client.gui
+        self.mode_bg = gui.add_button_group("Click", CLICK_MODES)
+        self.mode_md = gui.add_markdown("Click mode: **select**")
+        self.radius_sl = gui.add_slider("Brush radius (mm)", min=1, max=50, step=1,
+                                        initial_value=TOL.brush_radius_m * 1000)
+        self.part_folder = gui.add_folder("Assign part")
+        self.new_part_txt = gui.add_text("New part name", initial_value="",
+                                         hint="letters, digits, _ . - (at most 64)")
+        self.add_part_btn = gui.add_button("Add part name")
+        self.label_bg = gui.add_button_group("Functional label", FUNCTIONAL_LABELS)
+        self.prohibited_cb = gui.add_checkbox("Grasp prohibited", initial_value=False)
+        self.tasks_txt = gui.add_text("Tasks", initial_value="",
+                                      hint="comma separated, e.g. handover, use")
+        self.undo_btn = gui.add_button("Undo")
+        with gui.add_folder("Re-run segmentation", expand_by_default=False):
+            self.clusters_sl = gui.add_slider("Clusters", min=1, max=MAX_CLUSTERS, step=1,
+                                              initial_value=5)
+            self.smoothing_sl = gui.add_slider("Smoothing", min=0.0, max=1.0, step=0.01,
+                                               initial_value=0.26)
+            self.rerun_btn = gui.add_button("Re-run")
+            self.accept_btn = gui.add_button("Accept re-run", disabled=True)
+            self.discard_btn = gui.add_button("Discard re-run", disabled=True)
+        with gui.add_folder("Proposal", expand_by_default=False):
+            self.propose_btn = gui.add_button("Propose parts")
+            self.confirm_btn = gui.add_button("Confirm proposal", disabled=True)
+            self.proposal_md = gui.add_markdown("")
         self.mode_bg.on_click(lambda e: self.set_mode(e.target.value))
         self.add_part_btn.on_click(lambda _: self.add_part_name(self.new_part_txt.value))
         self.label_bg.on_click(lambda e: self.set_functional_label(e.target.value))
@@ -128,10 +156,18 @@ class LabellingView:
         self.discard_btn.on_click(lambda _: self.discard_rerun())
         self.propose_btn.on_click(lambda _: self.propose())
         self.confirm_btn.on_click(lambda _: self.confirm_proposal())
-        self.refresh_objects()
-        if self.session is not None:
-            self._rebuild_part_buttons()
-            self._update_status()
+
+    def _build_admin_gui(self) -> None:
+        """The admin's control: remove a part name that nothing uses."""
+        gui = self.client.gui
+        with gui.add_folder("Part names (admin)", expand_by_default=False):
+            self.remove_dd = gui.add_dropdown("Part name", [NO_PART])
+            self.remove_btn = gui.add_button("Remove part name", color="red")
+        self.remove_btn.on_click(lambda _: self.remove_part_name(self.remove_dd.value))
+
+    def refuse(self, message: str) -> EditResult:
+        """The answer of a handler the client's key may not run (see ``requires``)."""
+        return self.notify(EditResult(False, message))
 
     def _guarded(self, fn) -> None:
         """Run a GUI callback unless the view itself is assigning widget values."""
@@ -139,11 +175,19 @@ class LabellingView:
             fn()
 
     def _rebuild_part_buttons(self) -> None:
+        vocab = self.session.category.part_names if self.session else ()
+        if self.admin:
+            self._syncing = True
+            try:
+                self.remove_dd.options = [*vocab] or [NO_PART]
+            finally:
+                self._syncing = False
+        if not self.editable:
+            return
         if self.part_bg is not None:
             self.part_bg.remove()
-        names = (*self.session.category.part_names, NO_PART) if self.session else (NO_PART,)
         with self.part_folder:
-            self.part_bg = self.client.gui.add_button_group("Part", names)
+            self.part_bg = self.client.gui.add_button_group("Part", (*vocab, NO_PART))
         self.part_bg.on_click(lambda e: self.assign_part(e.target.value))
 
     def notify(self, res: EditResult) -> EditResult:
@@ -161,11 +205,12 @@ class LabellingView:
             return
         seg = s.segmentation
         segtxt = ("not segmented" if seg is None else
-                  f"segmentation {seg.id} ({seg.mode}), {seg.n_segments} segments, "
+                  f"segmentation {seg.id} ({escape(seg.mode)}), {seg.n_segments} segments, "
                   f"labels v{seg.version}")
-        tail = f"  \n_{last}_" if last else ""
-        self.status_md.content = (f"**{s.obj.name}** ({s.obj.category}, {s.obj.n_faces} faces, "
-                                  f"{s.obj.status})  \n{segtxt}{tail}")
+        tail = f"  \n_{escape(last, MESSAGE_SHOWN)}_" if last else ""
+        self.status_md.content = (
+            f"**{escape(s.obj.name)}** ({escape(s.obj.category)}, {s.obj.n_faces} faces, "
+            f"{escape(s.obj.status)})  \n{segtxt}{tail}")
         present = [p.name for p in s.parts]
         self.legend.content = legend_html(s.category.part_names, present)
         if self.selected is None:
@@ -175,9 +220,11 @@ class LabellingView:
             self.selected_md.content = (
                 f"Selected segment **{self.selected}**: "
                 + ("unlabelled" if p is None else
-                   f"**{p.name}** ({p.functional_label}"
+                   f"**{escape(p.name)}** ({escape(p.functional_label)}"
                    f"{', grasp prohibited' if p.grasp_prohibited else ''}; tasks: "
-                   f"{', '.join(p.tasks) or '-'})"))
+                   f"{', '.join(escape(t) for t in p.tasks) or '-'})"))
+            if not self.editable:
+                return
             self._syncing = True
             try:
                 self.prohibited_cb.value = bool(p.grasp_prohibited) if p else False
@@ -227,7 +274,8 @@ class LabellingView:
     def select_object(self, object_id: int) -> None:
         """Open object ``object_id``: load its session, draw it, reset selection."""
         with self._lock:
-            self.discard_rerun()
+            if self.editable:
+                self.discard_rerun()
             self._open(object_id)
             self._syncing = True
             try:
@@ -346,6 +394,7 @@ class LabellingView:
         self.redraw()
         self._update_status()
 
+    @requires("tutor")
     def set_mode(self, mode: str) -> None:
         """Click mode: one of :data:`CLICK_MODES`."""
         if mode not in CLICK_MODES:
@@ -365,6 +414,7 @@ class LabellingView:
             self._refresh_dropdown_label()
         return self.notify(res)
 
+    @requires("tutor")
     def assign_part(self, name: str) -> EditResult:
         """Label the selected segment with part ``name`` (``"(none)"`` unlabels it)."""
         if self.session is None or self.selected is None:
@@ -379,6 +429,7 @@ class LabellingView:
             return None
         return self.session.part_of(self.selected)
 
+    @requires("tutor")
     def set_functional_label(self, label: str) -> EditResult:
         """Functional label of the selected segment's part."""
         p = self._selected_part()
@@ -387,6 +438,7 @@ class LabellingView:
         with self._lock:
             return self._after_edit(self.session.set_labels(p.name, functional_label=label))
 
+    @requires("tutor")
     def set_grasp_prohibited(self, value: bool) -> EditResult:
         p = self._selected_part()
         if p is None:
@@ -394,6 +446,7 @@ class LabellingView:
         with self._lock:
             return self._after_edit(self.session.set_labels(p.name, grasp_prohibited=value))
 
+    @requires("tutor")
     def set_tasks(self, text: str) -> EditResult:
         """Tasks of the selected segment's part from comma-separated text."""
         p = self._selected_part()
@@ -403,16 +456,21 @@ class LabellingView:
         with self._lock:
             return self._after_edit(self.session.set_labels(p.name, tasks=tasks))
 
+    @requires("tutor")
     def add_part_name(self, name: str) -> EditResult:
         """Add a name to the category's vocabulary and to the part buttons."""
         if self.session is None:
             return self.notify(EditResult(False, "Choose an object first."))
-        res = self.session.add_part_name(name)
+        return self._vocabulary_edited(self.session.add_part_name(name))
+
+    def _vocabulary_edited(self, res: EditResult) -> EditResult:
+        """After a part name was added or removed: new part buttons, colours, the message."""
         if res.ok:
             self._rebuild_part_buttons()
-            self._update_status(res.message)
+            self.redraw()  # a part's colour follows its place in the vocabulary
         return self.notify(res)
 
+    @requires("tutor")
     def merge(self, keep: int, other: int) -> EditResult:
         with self._lock:
             res = self.session.merge(keep, other)
@@ -420,6 +478,7 @@ class LabellingView:
                 self.selected = keep if keep < other else keep - 1  # ids compacted
             return self._after_edit(res)
 
+    @requires("tutor")
     def brush(self, faces: np.ndarray) -> EditResult:
         """Move ``faces`` into the selected segment."""
         if self.session is None or self.selected is None:
@@ -431,6 +490,7 @@ class LabellingView:
                 self.selected = int(self.session.face_segment[faces[0]])
             return self._after_edit(res)
 
+    @requires("tutor")
     def undo(self) -> EditResult:
         if self.session is None:
             return self.notify(EditResult(False, "Nothing to undo."))
@@ -442,12 +502,14 @@ class LabellingView:
             return self._after_edit(res)
 
     # -- re-run and proposal ---------------------------------------------------------
-    def rerun(self, clusters: int, smoothing: float) -> None:
+    @requires("tutor")
+    def rerun(self, clusters: int, smoothing: float) -> EditResult:
         """Segment again with other values and show the result beside the current one."""
         if self.session is None:
-            return
-        from planner.segmentation import SegmentationParams, segment_mesh
-
+            return self.notify(EditResult(False, "Choose an object first."))
+        if not (1 <= clusters <= MAX_CLUSTERS and 0.0 <= smoothing <= 1.0):
+            return self.notify(EditResult(
+                False, f"Clusters must lie in 1..{MAX_CLUSTERS} and smoothing in 0..1."))
         s = self.session
         note = self.client.add_notification("Segmenting", f"{clusters} clusters, smoothing "
                                             f"{smoothing:.2f}", loading=True,
@@ -466,9 +528,12 @@ class LabellingView:
         self.candidate_mesh.show(s.vertices, s.faces, seg.segment, seg.n_segments,
                                  segment_colors(names, s.category.part_names), closed=s.closed)
         self.accept_btn.disabled = self.discard_btn.disabled = False
-        self._update_status(f"Re-run: {seg.n_segments} segments (shown beside the current "
-                            "one); accept or discard.")
+        message = (f"Re-run: {seg.n_segments} segments (shown beside the current one); "
+                   "accept or discard.")
+        self._update_status(message)
+        return EditResult(True, message)
 
+    @requires("tutor")
     def accept_rerun(self) -> EditResult:
         if self.candidate is None:
             return self.notify(EditResult(False, "Re-run the segmentation first."))
@@ -485,20 +550,22 @@ class LabellingView:
         self.candidate_mesh.remove()
         self.accept_btn.disabled = self.discard_btn.disabled = True
 
+    @requires("tutor")
     def propose(self) -> dict[int, str | None]:
         """Propose part names for the segments (from the other labelled instances)."""
         if self.session is None or self.session.segmentation is None:
             self.notify(EditResult(False, "Segment the object first."))
             return {}
         self.proposal, source = propose_parts(self.store, self.session.object_id)
-        lines = [f"- segment {k}: **{v or 'unlabelled'}**"
+        lines = [f"- segment {k}: **{escape(v or 'unlabelled')}**"
                  for k, v in sorted(self.proposal.items())]
-        self.proposal_md.content = (f"Proposed from {source} (colours show it):  \n"
+        self.proposal_md.content = (f"Proposed from {escape(source)} (colours show it):  \n"
                                     + "\n".join(lines))
         self.confirm_btn.disabled = False
         self.redraw()
         return self.proposal
 
+    @requires("tutor")
     def confirm_proposal(self) -> EditResult:
         if self.proposal is None:
             return self.notify(EditResult(False, "Propose parts first."))
@@ -507,6 +574,13 @@ class LabellingView:
             self.confirm_btn.disabled = True
             self.proposal_md.content = ""
             return self._after_edit(self.session.apply_parts(proposal, "confirmed proposal"))
+
+    @requires("admin")
+    def remove_part_name(self, name: str) -> EditResult:
+        """Remove a part name of the category that nothing uses (admin)."""
+        if self.session is None:
+            return self.notify(EditResult(False, "Choose an object first."))
+        return self._vocabulary_edited(self.session.remove_part_name(name))
 
     def set_visible(self, visible: bool) -> None:
         self.folder.visible = visible

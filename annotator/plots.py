@@ -12,6 +12,8 @@ Both read an evaluation stored by the ``evaluate`` job (kind
 
 from __future__ import annotations
 
+from annotator.markup import escape
+
 EVALUATION_KIND = "leave_one_out"
 """Evaluation kind written by the ``evaluate`` job."""
 
@@ -25,7 +27,7 @@ def fig6(metrics: dict):
     import plotly.graph_objects as go
 
     parts = [p for p in metrics.get("parts", []) if p.get("folds", 0)]
-    x = [f"{p['category']}/{p['part']}" for p in parts]
+    x = [f"{escape(p['category'])}/{escape(p['part'])}" for p in parts]  # plotly reads tags
     fig = go.Figure()
     for key, name, color in FIG6_SERIES:
         y = [None if p.get(key) is None else 100.0 * p[key] for p in parts]
@@ -50,7 +52,7 @@ def fig7(metrics: dict):
     for cat, group in sorted(metrics.get("categories", {}).items()):
         if group.get("curve"):
             fig.add_scatter(x=pct, y=[None if v is None else 100.0 * v for v in group["curve"]],
-                            mode="lines+markers", name=cat, line=dict(dash="dot"))
+                            mode="lines+markers", name=escape(cat), line=dict(dash="dot"))
     fig.update_layout(title="Fig. 7: average success rate of the top-ranked templates",
                       xaxis_title="top templates by T (%)", yaxis_title="success rate (%)",
                       yaxis_range=[0, 100], margin=dict(l=40, r=10, t=40, b=40),
@@ -61,8 +63,8 @@ def fig7(metrics: dict):
 class PlotsView:
     """The evaluation figures of a chosen stored evaluation, for one client."""
 
-    def __init__(self, app, client) -> None:
-        self.app, self.client, self.store = app, client, app.store
+    def __init__(self, app, client, access) -> None:
+        self.app, self.client, self.store, self.access = app, client, app.store, access
         self.visible = False
         self.plot_handles: list = []
         gui = client.gui

@@ -16,6 +16,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from annotator.markup import escape
+
 PART_PALETTE: tuple[tuple[int, int, int], ...] = (
     (230, 97, 1), (38, 120, 178), (44, 160, 44), (214, 39, 40), (148, 103, 189),
     (23, 190, 207), (188, 189, 34), (227, 119, 194),
@@ -54,14 +56,14 @@ def segment_colors(names: Sequence[str | None], vocabulary: Sequence[str],
 
 
 def legend_html(vocabulary: Sequence[str], present: Sequence[str] = ()) -> str:
-    """An HTML legend of the part colours (parts present on the object in bold)."""
+    """An HTML legend of the part colours (parts present on the object in bold; names escaped)."""
     rows = []
     for n in vocabulary:
         r, g, b = part_color(n, vocabulary)
         weight = "bold" if n in present else "normal"
         rows.append(f'<span style="display:inline-block;width:0.9em;height:0.9em;'
                     f'background:rgb({r},{g},{b});margin-right:0.3em"></span>'
-                    f'<span style="font-weight:{weight};margin-right:0.8em">{n}</span>')
+                    f'<span style="font-weight:{weight};margin-right:0.8em">{escape(n)}</span>')
     rows.append('<span style="display:inline-block;width:0.9em;height:0.9em;'
                 'background:rgb(170,170,170);margin-right:0.3em"></span>unlabelled')
     return '<div style="font-size:0.85em;padding:0.2em 0.5em">' + "".join(rows) + "</div>"
@@ -210,9 +212,9 @@ def value_colors(values: np.ndarray, lo: float | None = None,
 
 
 def colorbar_html(label: str, lo: float, hi: float) -> str:
-    """A small HTML colour bar matching :func:`value_colors`."""
+    """A small HTML colour bar matching :func:`value_colors` (``label`` escaped)."""
     return ('<div style="font-size:0.85em;padding:0.2em 0.5em">'
-            f'{label}: {lo:.3g} <span style="display:inline-block;width:8em;height:0.8em;'
+            f'{escape(label)}: {lo:.3g} <span style="display:inline-block;width:8em;height:0.8em;'
             'background:linear-gradient(to right, rgb(235,30,40), rgb(235,220,40), '
             f'rgb(20,220,40))"></span> {hi:.3g}</div>')
 

@@ -29,7 +29,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from db import NotFound, Store, VersionConflict
-from planner.categories import FUNCTIONAL_LABELS, Category, PartSpec
+from planner.categories import FUNCTIONAL_LABELS, check_name
+from server import vocabulary
 
 log = logging.getLogger(__name__)
 
@@ -327,6 +328,10 @@ class LabelSession:
         """Change the functional label, grasp-prohibited flag or tasks of part ``name``."""
         if functional_label is not None and functional_label not in FUNCTIONAL_LABELS:
             return EditResult(False, f"functional label must be one of {FUNCTIONAL_LABELS}")
+        try:
+            tasks = None if tasks is None else tuple(check_name(t, "task") for t in tasks)
+        except ValueError as err:
+            return EditResult(False, f"Not saved: {err}.")
         if all(p.name != name for p in self.parts):
             return EditResult(False, f"{self.obj.name} has no part {name!r} yet.")
         parts = tuple(self._relabel(p, functional_label, grasp_prohibited, tasks)
@@ -334,19 +339,30 @@ class LabelSession:
         return self._save_parts(parts, f"labels of {name}")
 
     def add_part_name(self, name: str, functional_label: str = "none") -> EditResult:
-        """Add a part name to the category's vocabulary (stored for every tutor)."""
+        """Add a part name to the category's vocabulary (stored for every tutor).
+
+        The name follows the API's rule (``planner.categories.check_name``).
+        """
         name = name.strip()
-        if not name:
-            return EditResult(False, "Give the new part a name.")
         if name in self.category.part_names:
             return EditResult(True, f"{name!r} is already a part of {self.category.name}.")
-        if functional_label not in FUNCTIONAL_LABELS:
-            return EditResult(False, f"functional label must be one of {FUNCTIONAL_LABELS}")
-        cat: Category = self.category.to_category()
-        cat = replace(cat, parts=(*cat.parts, PartSpec(name, functional_label)))
-        self.store.ensure_categories([cat])
-        self.category = self.store.get_category(cat.name)
-        return EditResult(True, f"Added part name {name!r} to {cat.name}.")
+        try:
+            self.category = vocabulary.add_part_name(self.store, self.category.name, name,
+                                                     functional_label)
+        except ValueError as err:
+            self.category = self.store.get_category(self.category.name)
+            return EditResult(False, f"Not added: {err}.")
+        return EditResult(True, f"Added part name {name!r} to {self.category.name}.")
+
+    def remove_part_name(self, name: str) -> EditResult:
+        """Remove a part name from the category's vocabulary if nothing uses it."""
+        try:
+            self.category = vocabulary.remove_part_name(self.store, self.category.name, name)
+        except (vocabulary.PartNameInUse, NotFound) as err:
+            self.category = self.store.get_category(self.category.name)
+            why = err.args[0] if isinstance(err, NotFound) and err.args else str(err)
+            return EditResult(False, f"Not removed: {why}.")
+        return EditResult(True, f"Removed part name {name!r} from {self.category.name}.")
 
     def apply_parts(self, part_of_segment: dict[int, str | None], what: str) -> EditResult:
         """Replace all labels by a segment -> part-name mapping (e.g. a confirmed proposal).

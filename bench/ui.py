@@ -6,8 +6,10 @@ WebGL, a fresh profile each time, so nothing is cached):
 
 - first render: from ``page.goto`` until a screenshot shows both part colours
   (target < 3 s). Each run is a tutor opening the page: page load, viser's
-  client booting, the server building the views and sending the object, the
-  browser drawing it. The empty-page floor is the same measurement on a bare
+  client booting, the login form, the key typed and "Log in" pressed (as fast
+  as the test browser can), the server building the views and sending the
+  object, the browser drawing it; the time from the "Log in" click is printed
+  too. The empty-page floor is the same measurement on a bare
   viser server with the annotator's scene settings that sends two 12-face boxes
   in the two part colours: what no change of ours can go below. Runs alternate
   floor / ours, so load drift on a shared machine hits both alike.
@@ -117,8 +119,11 @@ def build(path: Path, min_faces: int = 50_000) -> int:
     return len(f)
 
 
-def first_render(handle, n_faces: int, colours, server_marks: dict) -> dict:
+def first_render(handle, n_faces: int, colours, server_marks: dict,
+                 key: str | None = None) -> dict:
     """One cold page load of ``handle.url``: seconds from ``page.goto`` to each mark.
+
+    ``key``: log in with it (the annotator); None for the bare floor page.
 
     ``server_marks`` is filled (epoch seconds) by the server while the page
     loads. The result holds the page's marks (``connected``, ``mesh_received``,
@@ -132,7 +137,12 @@ def first_render(handle, n_faces: int, colours, server_marks: dict) -> dict:
         b.page.add_init_script(PAGE_PROBE.replace("MIN_INDICES", str(3 * n_faces)))
         cpu0 = b.cpu_seconds()
         t0 = time.time()
-        b.page.goto(handle.url)
+        if key is None:
+            b.page.goto(handle.url)
+        else:
+            b.connect()
+            server_marks["login_click"] = time.time()
+            b.login(key)
         b.page.wait_for_function("() => 'mesh_rendered' in window.__pgMarks",
                                  timeout=60_000, polling=50)
         while True:
@@ -159,7 +169,7 @@ class Floor:
         from annotator.scene import PART_PALETTE
 
         self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-        configure_scene(self.server)
+        configure_scene(self.server.scene)
         self.marks: dict[str, float] = {}
         box = trimesh.creation.box((0.1, 0.1, 0.1))
         self.n_faces = 2 * len(box.faces)
@@ -183,14 +193,16 @@ class Floor:
 
 def _listen(app, marks: dict) -> None:
     """Record the app's first connect, object sent and views built (epoch s) in ``marks``."""
-    for event, key in (("client_connected", "server_connect"), ("object_sent", "scene_sent"),
-                       ("client_ready", "server_done")):
+    for event, key in (("client_connected", "server_connect"), ("login_received", "server_login"),
+                       ("object_sent", "scene_sent"), ("client_ready", "server_done")):
         app.listen(event, lambda *a, key=key: marks.setdefault(key, time.time()))
 
 
 BREAKDOWN = (
     ("connected", "viser client booted, websocket up"),
     ("server_connect", "server's connect callback (client drew a frame, sent its camera)"),
+    ("login_click", "test browser starts typing the key (annotator only)"),
+    ("server_login", "server's login handler gets the key (annotator only)"),
     ("scene_sent", "object queued by the server"),
     ("server_done", "server done with the connect"),
     ("mesh_received", "mesh messages reached the page"),
@@ -208,6 +220,8 @@ def main() -> None:
     from annotator.app import VIEWS, start_annotator
     from annotator.browser import Browser
     from annotator.scene import PART_PALETTE
+    from db import Store
+    from server.auth import create_key
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5, help="cold page loads of each kind")
@@ -215,6 +229,8 @@ def main() -> None:
 
     path = Path(tempfile.mkdtemp()) / "partgrasp.sqlite"
     n_faces = build(path)
+    with Store(path) as store:
+        _, key = create_key(store, "tutor", label="bench")
     load0 = os.getloadavg()[0]
     colours = (PART_PALETTE[0], PART_PALETTE[1])
     floor, ours, sent = [], [], []
@@ -230,7 +246,7 @@ def main() -> None:
         handle.app.listen("client_ready", lambda cid, cv: sent.append(sum(
             h.vertices.nbytes + h.faces.nbytes for h in cv.views["Label"].mesh.handles)))
         try:
-            ours.append(first_render(handle, n_faces, colours, marks))
+            ours.append(first_render(handle, n_faces, colours, marks, key))
         finally:
             handle.stop()
 
@@ -238,7 +254,7 @@ def main() -> None:
     handle = start_annotator(path, port=0)
     try:
         with Browser(handle, width=1000, height=700) as b:
-            b.open()
+            b.open(key)
             b.settle()
             view = b.views.views["Label"]
             clicked = threading.Event()
@@ -271,8 +287,8 @@ def main() -> None:
         handle.stop()
     load1 = os.getloadavg()[0]
 
-    def med(runs, key):
-        return float(np.median([r[key] for r in runs]))
+    def med(runs, key):  # nan for a mark the runs lack (the floor has no login)
+        return float(np.median([r.get(key, np.nan) for r in runs]))
 
     def spread(runs, key, unit="s"):
         v = [r[key] for r in runs]
@@ -282,8 +298,11 @@ def main() -> None:
     print(f"object: {n_faces} faces, 2 segments, {sent[-1] / 1e6:.2f} MB of vertices and faces "
           f"sent; load average {load0:.1f} at start, {load1:.1f} at end, on {os.cpu_count()} "
           "cores; software WebGL (SwiftShader), 1000x700 px, fresh browser profile per load")
-    print("first render (page load to the object in its part colours rendered): "
-          f"{spread(ours, 'mesh_rendered')} (target < 3 s)")
+    print("first render (page load to the object in its part colours rendered, login "
+          f"included): {spread(ours, 'mesh_rendered')} (target < 3 s)")
+    for r in ours:
+        r["from_login"] = r["mesh_rendered"] - r["server_login"]
+    print(f"  of it from the server getting the key: {spread(ours, 'from_login')}")
     print("empty-page floor (bare viser page to two coloured boxes rendered):  "
           f"{spread(floor, 'mesh_rendered')}; ours "
           f"{med(ours, 'mesh_rendered') - med(floor, 'mesh_rendered'):+.2f} s over it")
@@ -294,9 +313,9 @@ def main() -> None:
     print("breakdown, medians in s from page load:                                floor |  ours")
     for key, what in BREAKDOWN:
         print(f"  {what:<70} {med(floor, key):5.2f} | {med(ours, key):5.2f}")
-    print(f"server's share: connect callback until the object is queued "
-          f"{med(ours, 'scene_sent') - med(ours, 'server_connect'):.3f} s, until done "
-          f"{med(ours, 'server_done') - med(ours, 'server_connect'):.3f} s")
+    print(f"server's share: login handler until the object is queued "
+          f"{med(ours, 'scene_sent') - med(ours, 'server_login'):.3f} s, until done "
+          f"{med(ours, 'server_done') - med(ours, 'server_login'):.3f} s")
     print(f"click-to-recolour, server side (real clicks, n={len(clicks)}): median "
           f"{1000 * np.median(clicks):.1f} ms, max {1000 * np.max(clicks):.1f} ms "
           "(target < 100 ms)")

@@ -20,15 +20,18 @@ def main() -> None:
 
     from annotator.app import start_annotator
     from annotator.browser import Browser
+    from server.auth import create_key
     from tests.annotator.conftest import build_store
 
     path = Path(tempfile.mkdtemp()) / "partgrasp.sqlite"
-    build_store(path, grasps=6).close()
+    store = build_store(path, grasps=6)
+    _, key = create_key(store, "tutor", label="screenshots")
+    store.close()
     handle = start_annotator(path, port=0)
     DOCS.mkdir(exist_ok=True)
     try:
         with Browser(handle, width=1280, height=800) as b:
-            b.open()
+            b.open(key)
             label = b.views.views["Label"]
             label.select_segment(0)
             b.dismiss_notifications()

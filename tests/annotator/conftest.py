@@ -11,11 +11,14 @@ import shutil
 
 import numpy as np
 import pytest
+import viser
 
+from annotator.app import AnnotatorApp
 from db import Store
 from planner.dataset import generate_object
 from planner.sdf import compute_sdf
 from server import pipeline
+from tests.annotator.fakes import FakeClient
 
 
 def _gt_parts(obj):
@@ -69,3 +72,13 @@ def objects():
     """The generated objects of :func:`build_store` (same order as the store ids)."""
     return ([generate_object("hammer", i, 0, resolution=24) for i in range(4)]
             + [generate_object("mug", 0, 0, resolution=24)])
+
+
+@pytest.fixture
+def env(store_path):
+    """``(app, client)``: the app over a fresh store and a fake client (no browser)."""
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    store = Store(store_path)
+    yield AnnotatorApp(store, server, store_path), FakeClient(server)
+    server.stop()
+    store.close()

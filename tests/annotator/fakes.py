@@ -1,10 +1,18 @@
-"""A stand-in for a browser client: the server's own GUI and scene APIs, a fake camera."""
+"""Stand-ins for a browser client (the server's GUI and scene APIs, a fake camera) and its login.
+
+Views are built for a logged-in client only: tests log in with a real key
+made in the test's store (:func:`logged_in`), the same check the login form
+runs.
+"""
 
 from __future__ import annotations
 
 from types import SimpleNamespace
 
 import numpy as np
+
+from annotator.access import Access
+from server.auth import create_key
 
 
 class FakeClient:
@@ -31,3 +39,15 @@ def ray_at(vertices: np.ndarray, faces: np.ndarray, face: int, offset=(0.0, 0.0,
     n /= np.linalg.norm(n)
     origin = c + 0.2 * n + np.asarray(offset)
     return SimpleNamespace(ray_origin=tuple(origin), ray_direction=tuple(-n), client=None)
+
+
+def make_key(store, role: str) -> str:
+    """A new API key of ``role`` in the store (what ``partgrasp keys create`` makes)."""
+    return create_key(store, role, label="test")[1]
+
+
+def logged_in(store, role: str = "tutor") -> Access:
+    """The access a client gets by logging in with a new key of ``role``."""
+    access = Access.login(store, make_key(store, role))
+    assert access is not None and access.role == role
+    return access

@@ -1,4 +1,8 @@
-"""The real app in headless Chromium: the mesh renders, a click labels a part, hands draw."""
+"""The real app in headless Chromium: log in, the mesh renders, a click labels a part, hands draw.
+
+The page is opened at the UI's address (its gate) and logged in through the
+login form, as a user does.
+"""
 
 from __future__ import annotations
 
@@ -11,14 +15,16 @@ from annotator.app import start_annotator
 from annotator.browser import Browser, colour_fraction, wait_for
 from annotator.scene import PART_PALETTE
 from db import Store
+from tests.annotator.fakes import make_key
 
 
 @pytest.fixture
 def running(store_path):
+    """The app with a browser logged in with a tutor key."""
     handle = start_annotator(store_path, port=0)
     try:
         with Browser(handle) as browser:
-            browser.open()
+            browser.open(make_key(handle.app.store, "tutor"))
             yield handle, browser
     finally:
         handle.stop()
@@ -36,6 +42,7 @@ def _visible_face(session, camera_position, faces):
 
 def test_label_a_part_by_clicking_it_in_the_browser(running, store_path, objects):
     handle, browser = running
+    assert browser.views.access.role == "tutor"
     label = browser.views.views["Label"]
     vocab = label.session.category.part_names
     shot = browser.settle()
@@ -81,3 +88,24 @@ def test_grasp_view_draws_the_hand(running):
     without = browser.settle()
     changed = np.abs(with_hands.astype(int) - without.astype(int)).max(axis=2) > 30
     assert changed.mean() > 0.002  # the hands cover a visible part of the canvas
+
+
+def test_a_robot_key_sees_the_object_but_no_labelling_controls(store_path):
+    handle = start_annotator(store_path, port=0)
+    try:
+        with Browser(handle) as browser:
+            browser.open(make_key(handle.app.store, "robot"))
+            page = browser.page
+            page.get_by_role("button", name="Reload", exact=True).wait_for()
+            assert page.get_by_text("Logged in with a robot key", exact=False).count() == 1
+            for name in ("Undo", "Add part name", "head", "handle", "merge", "Re-run",
+                         "Jobs", "Remove part name"):
+                assert page.get_by_role("button", name=name, exact=True).count() == 0, name
+            assert page.get_by_role("button", name="Category", exact=True).count() == 1
+            label = browser.views.views["Label"]
+            vocab = label.session.category.part_names
+            shot = browser.settle()  # the labelled object is drawn in its part colours
+            for name in ("head", "handle"):
+                assert colour_fraction(shot, PART_PALETTE[vocab.index(name)]) > 0.002, name
+    finally:
+        handle.stop()

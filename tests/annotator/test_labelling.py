@@ -10,7 +10,7 @@ from annotator.app import AnnotatorApp
 from annotator.labelling import LabellingView
 from annotator.state import TUTOR_MODE, LabelSession
 from db import Store
-from tests.annotator.fakes import FakeClient, ray_at
+from tests.annotator.fakes import FakeClient, logged_in, ray_at
 
 
 @pytest.fixture
@@ -18,7 +18,7 @@ def view(store_path):
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     store = Store(store_path)
     app = AnnotatorApp(store, server, store_path)
-    v = LabellingView(app, FakeClient(server))
+    v = LabellingView(app, FakeClient(server), logged_in(store, "tutor"))
     yield v
     server.stop()
     store.close()

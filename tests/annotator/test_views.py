@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import viser
 
-from annotator.app import AnnotatorApp
 from annotator.category_view import CategoryView, flag_inconsistent
 from annotator.grasps import (
     NO_VALUE_COLOR,
@@ -18,9 +16,8 @@ from annotator.grasps import (
 from annotator.jobs_view import JobsView
 from annotator.plots import PlotsView, fig6, fig7
 from annotator.scene import value_colors
-from db import Store
 from planner import hand_mesh, hands
-from tests.annotator.fakes import FakeClient
+from tests.annotator.fakes import logged_in, make_key
 
 
 class _Label:
@@ -30,19 +27,9 @@ class _Label:
         self.opened = oid
 
 
-@pytest.fixture
-def env(store_path):
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    store = Store(store_path)
-    app = AnnotatorApp(store, server, store_path)
-    yield app, FakeClient(server)
-    server.stop()
-    store.close()
-
-
 def test_category_view_colours_parts_alike_and_flags_a_swapped_label(env):
     app, client = env
-    view = CategoryView(app, client)
+    view = CategoryView(app, client, logged_in(app.store, "robot"))
     view.category_dd.value = "hammer"
     rows = view.show()
     assert [r["object"] for r in rows] == [o.name for o in app.store.list_objects("hammer")]
@@ -68,7 +55,7 @@ def test_category_view_colours_parts_alike_and_flags_a_swapped_label(env):
 
 def test_grasp_view_draws_the_posed_hand_and_shows_numbers(env):
     app, client = env
-    view = GraspView(app, client)
+    view = GraspView(app, client, logged_in(app.store, "robot"))
     obj = app.store.list_objects("hammer")[0]
     view.set_object(obj.id)
     assert view.part_dd.value == "handle"
@@ -114,7 +101,7 @@ def test_friction_cone_apex_at_contact_opening_along_the_normal():
 
 def test_transfer_view_applies_a_template_to_every_labelled_instance(env):
     app, client = env
-    view = TransferView(app, client)
+    view = TransferView(app, client, logged_in(app.store, "robot"))
     view.category_dd.value = "hammer"
     view.refresh_templates()
     outcomes = view.apply()
@@ -148,7 +135,7 @@ def test_fig6_and_fig7_plot_the_stored_numbers(env):
     np.testing.assert_allclose(list(f7.data[0].y), [75.0, 60.0, 55.0])
     app, client = env
     app.store.add_evaluation("leave_one_out", METRICS, category="hammer", hand="panda")
-    view = PlotsView(app, client)
+    view = PlotsView(app, client, logged_in(app.store, "robot"))
     view.set_visible(True)
     assert len(view.plot_handles) == 2
     assert "55.0 %" in view.info_md.content
@@ -160,7 +147,7 @@ def test_jobs_view_starts_lists_and_cancels(env, monkeypatch):
     app, client = env
     spawned = []
     monkeypatch.setattr(jobs, "spawn", lambda path, jid, **kw: spawned.append(jid))
-    view = JobsView(app, client)
+    view = JobsView(app, client, logged_in(app.store, "tutor"))
     view.category_dd.value = "hammer"
     jid = view.start("templates_build")
     assert spawned == [jid]
@@ -209,7 +196,7 @@ def test_start_annotator_reports_the_real_port_and_keeps_tutor_part_names(store_
     assert args.func is cmd_ui and args.port == 0
 
 
-def test_a_connect_builds_only_the_labelling_view_and_sends_its_object_before_any_gui(env):
+def test_a_login_builds_only_the_labelling_view_and_sends_its_object_before_any_gui(env):
     app, client = env
     order = []
 
@@ -224,6 +211,9 @@ def test_a_connect_builds_only_the_labelling_view_and_sends_its_object_before_an
     app.listen("object_sent", lambda cid, oid: order.append(("object", oid)))
     app._on_connect(client)
     cv = app.clients[client.client_id]
+    assert cv.views == {} and ("object", 1) not in order  # the login form only
+    order.clear()
+    assert app.login(client.client_id, make_key(app.store, "tutor")).role == "tutor"
     first = next(o for c in app.store.list_categories() for o in app.store.list_objects(c.name))
     assert order[0] == ("object", first.id)
     assert len(order) > 10  # the GUI came after it
