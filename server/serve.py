@@ -87,7 +87,7 @@ def start_ui(settings: Settings):
         log.warning("the labelling UI is not available in this build (%s); serving the API only",
                     exc)
         return None
-    return start_annotator(store_file(settings), host=settings.host, port=settings.ui_port)
+    return start_annotator(store_file(settings), host=settings.ui_host, port=settings.ui_port)
 
 
 def serve(settings: Settings, *, ui: bool = True) -> None:
@@ -98,8 +98,10 @@ def serve(settings: Settings, *, ui: bool = True) -> None:
     app.state.store()  # create and migrate the store before the UI opens the same file
     handle = start_ui(settings) if ui else None
     if handle is not None:
-        app.state.ui_url = _url("{host}", int(handle.port))
-        log.info("labelling UI on %s", _url(settings.host, int(handle.port)))
+        # /ui redirects to the UI's own address; for a wildcard one, to the host asked for
+        wildcard = settings.ui_host in ("", "0.0.0.0", "::")
+        app.state.ui_url = _url("{host}" if wildcard else settings.ui_host, int(handle.port))
+        log.info("labelling UI on %s (log in with an API key)", handle.url)
 
     def ready(port: int) -> None:
         url = _url(settings.host, port)

@@ -9,9 +9,10 @@ the environment at import time.
 variable                       meaning                            default
 =============================  =================================  ==========================
 ``PARTGRASP_HOME``             data folder holding the store      ``~/.local/share/partgrasp``
-``PARTGRASP_HOST``             interface the servers bind         ``127.0.0.1``
+``PARTGRASP_HOST``             interface the REST API binds       ``127.0.0.1``
 ``PARTGRASP_API_PORT``         REST API port (0 = any free one)   ``8000``
-``PARTGRASP_UI_PORT``          labelling UI (viser) port          ``8080``
+``PARTGRASP_UI_HOST``          interface the labelling UI binds   ``127.0.0.1``
+``PARTGRASP_UI_PORT``          labelling UI port                  ``8080``
 ``PARTGRASP_MAX_UPLOAD_BYTES`` largest request body accepted      ``33554432`` (32 MiB)
 ``PARTGRASP_MAX_FACES``        largest uploaded mesh, faces       ``200000``
 ``PARTGRASP_MAX_TRANSFER_FACES`` largest mesh segmented per       ``50000``
@@ -43,8 +44,13 @@ class Settings(BaseSettings):
         description="data folder with partgrasp.sqlite (None: $PARTGRASP_HOME, else "
         "~/.local/share/partgrasp)",
     )
-    host: str = Field(default="127.0.0.1", description="interface the servers bind")
+    host: str = Field(default="127.0.0.1", description="interface the REST API binds")
     api_port: int = Field(default=8000, ge=0, le=65535, description="REST API port")
+    ui_host: str = Field(
+        default="127.0.0.1",
+        description="interface the labelling UI binds (apart from the API's: exposing the API "
+        "with host 0.0.0.0 leaves the UI on loopback)",
+    )
     ui_port: int = Field(default=8080, ge=0, le=65535, description="labelling UI port")
     max_upload_bytes: int = Field(
         default=32 * 2**20, ge=1024, description="largest request body accepted (413 above)"

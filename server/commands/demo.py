@@ -34,7 +34,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
               f"{row['parts']:>5} {row['grasps']:>6} {row['templates']:>9}")
     if args.no_serve:
         return 0
-    print("the REST API needs a key: partgrasp keys create --role robot (or tutor, admin)")
+    print("the REST API and the UI need a key: partgrasp keys create --role tutor "
+          "(or robot, admin)")
     return cmd_serve(args)
 
 
@@ -50,12 +51,10 @@ def cmd_demo_robot(args: argparse.Namespace) -> int:
         categories.get(c)
     viewer = None
     if args.gui_port is not None:
-        import viser
-
-        viewer = viser.ViserServer(port=args.gui_port)
-        viewer.initial_camera.position = (1.0, 0.45, 0.45)  # behind the depth camera
-        viewer.initial_camera.look_at = (0.55, 0.0, 0.03)  # the table's object region
-        print(f"trials are shown at http://localhost:{viewer.get_port()}")
+        if not 0 <= args.gui_port <= 65535:
+            raise UsageError("--gui-port must be between 0 and 65535 (0 = any free port)")
+        viewer = trial_viewer(args.gui_host, args.gui_port)
+        print(f"trials are shown at http://{args.gui_host}:{viewer.get_port()}")
     results = []
     with open_store(args) as store:
         hand = pipeline.load_hand(store, "panda")
@@ -103,6 +102,22 @@ def cmd_demo_robot(args: argparse.Namespace) -> int:
     return 0
 
 
+def trial_viewer(host: str, port: int):
+    """The viser server that shows the robot trials, on ``host:port`` (default loopback).
+
+    It shows simulated trials only and has no controls; share-URL requests are ignored.
+    """
+    import viser
+
+    from annotator.gate import drop_share_requests
+
+    viewer = viser.ViserServer(host=host, port=port)
+    drop_share_requests(viewer)
+    viewer.initial_camera.position = (1.0, 0.45, 0.45)  # behind the depth camera
+    viewer.initial_camera.look_at = (0.55, 0.0, 0.03)  # the table's object region
+    return viewer
+
+
 def add_parsers(sub: Subparsers) -> None:
     """``demo`` and its optional action ``robot``."""
     p = command(
@@ -143,4 +158,6 @@ def add_parsers(sub: Subparsers) -> None:
                    help="template candidates per part if templates must be built (30)")
     c.add_argument("--gui-port", type=int, default=None, metavar="P",
                    help="show each trial in the browser (viser) on this port")
+    c.add_argument("--gui-host", default="127.0.0.1", metavar="H",
+                   help="interface the trial viewer binds (default 127.0.0.1)")
     add_json_option(c, help="write every trial as JSON", metavar="FILE")

@@ -11,9 +11,13 @@ from server.commands.common import Subparsers, UsageError, command, group, open_
 
 
 def add_serve_options(p: argparse.ArgumentParser) -> None:
-    """``--host``, ``--api-port``, ``--ui-port``: where ``serve`` (and ``demo``) listen."""
-    p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
+    """``--host``, ``--api-port``, ``--ui-host``, ``--ui-port``: where ``serve`` (and ``demo``)
+    listen."""
+    p.add_argument("--host", default="127.0.0.1",
+                   help="interface the REST API binds (default 127.0.0.1; the UI has --ui-host)")
     p.add_argument("--api-port", type=int, default=8000, help="REST API port (default 8000)")
+    p.add_argument("--ui-host", default="127.0.0.1",
+                   help="interface the labelling UI binds (default 127.0.0.1)")
     p.add_argument("--ui-port", type=int, default=8080, help="labelling UI port (default 8080)")
 
 
@@ -24,7 +28,8 @@ def server_settings(args: argparse.Namespace):
     for flag, port in (("--api-port", args.api_port), ("--ui-port", args.ui_port)):
         if not 0 <= port <= 65535:
             raise UsageError(f"{flag} must be between 0 and 65535 (0 = any free port)")
-    overrides = {"host": args.host, "api_port": args.api_port, "ui_port": args.ui_port}
+    overrides = {"host": args.host, "api_port": args.api_port, "ui_host": args.ui_host,
+                 "ui_port": args.ui_port}
     if args.home is not None:
         overrides["home"] = Path(args.home)
     return Settings(**overrides)
@@ -46,8 +51,11 @@ def cmd_ui(args: argparse.Namespace) -> int:
 
     with open_store(args) as store:  # creates the folder and the schema on first use
         path = store.path
-    handle = start_annotator(path, host=args.host, port=args.port)
-    print(f"annotator UI at {handle.url} (store {path}); Ctrl-C stops it", flush=True)
+    if not 0 <= args.port <= 65535:
+        raise UsageError("--port must be between 0 and 65535 (0 = any free port)")
+    handle = start_annotator(path, host=args.ui_host, port=args.port)
+    print(f"annotator UI at {handle.url} (store {path}); log in with an API key "
+          "(partgrasp keys create --role tutor); Ctrl-C stops it", flush=True)
     try:
         threading.Event().wait()
     except KeyboardInterrupt:
@@ -109,11 +117,14 @@ def add_parsers(sub: Subparsers) -> None:
         description=(
             "Start the viser annotator UI over the store: label and correct parts, compare "
             "instances of a category, inspect grasps, templates and transfer results, see the "
-            "evaluation figures and start or cancel jobs. If the port is busy the next free one "
-            "is used; the real address is printed."
+            "evaluation figures and start or cancel jobs. The page asks for an API key (see "
+            "keys create): robot keys see, tutor keys also label and run jobs, admin keys also "
+            "remove part names. If the port is busy the next free one is used; the real "
+            "address is printed."
         ),
     )
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--ui-host", "--host", dest="ui_host", default="127.0.0.1",
+                   help="address the UI listens on (default 127.0.0.1; --host is the same)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 = any free)")
 
     ksub = group(sub, "keys", help="API keys for the REST API (robot, tutor, admin)")

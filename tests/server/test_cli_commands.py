@@ -65,7 +65,7 @@ def test_shared_option_groups_are_the_same_everywhere():
     backend = ("backend", "ray_address")
     assert ({k: leaves["jobs resume"][k] for k in backend}
             == {k: leaves["evaluate"][k] for k in backend})
-    serve = ("host", "api_port", "ui_port")
+    serve = ("host", "api_port", "ui_host", "ui_port")
     assert {k: leaves["demo"][k] for k in serve} == {k: leaves["serve"][k] for k in serve}
     assert leaves["plan"]["object"] == leaves["render"]["object"] == (
         ("--object",), None, None, None, True, "ID", "object id or name")
