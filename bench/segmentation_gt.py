@@ -1,11 +1,15 @@
 """SDF segmentation and part mapping against the generated data set's ground-truth parts.
 
-    python bench/segmentation_gt.py [--seed 0] [--count N] [--cgal-compatible]
+    python bench/segmentation_gt.py [--seed 0] [--count N] [--first I] [--cgal-compatible]
                                     [--clusters K] [--smoothing L] [--reference-faces N]
+                                    [--sdf-only]
 
 For every object of the default data set (``planner.dataset``, 68 objects;
-``--count`` objects per category instead) it segments the mesh, maps the
-segments to part names (``planner.part_mapping``) and measures, per category:
+``--count`` objects per category instead, from index ``--first`` on) it
+segments the mesh, splits and names the segments with the category's part
+zones (``planner.part_naming``; ``--sdf-only``: the SDF segments as they
+are, named by majority with ``planner.part_mapping``) and measures, per
+category:
 
 - **Rand index** between segments and ground-truth parts (per face),
 - **clean parts**: share of ground-truth parts covered only by segments that
@@ -17,7 +21,9 @@ segments to part names (``planner.part_mapping``) and measures, per category:
 - **mapping accuracy**: area share whose mapped part name equals the ground
   truth (unmapped segments count as wrong), mean and the share of objects
   with at least 90%,
-- segments per object and seconds per object.
+- **all parts named**: objects on which every part of the category is named
+  (the others are marked for review),
+- segments per object and seconds per object (segmentation only).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +39,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from planner import categories, dataset  # noqa: E402
 from planner import part_mapping as pm  # noqa: E402
+from planner import part_naming as pn  # noqa: E402
 from planner import segmentation as seg  # noqa: E402
 
 PURE = 0.95
@@ -71,6 +79,7 @@ def evaluate(o, s, mapping) -> dict:
         mapping=float(a[lab == gt].sum() / a.sum()),
         unmapped=float(a[lab < 0].sum() / a.sum()),
         n_segments=int(s.n_segments),
+        complete=int(all(p in mapping.values() for p in o.part_names)),
     )
 
 
@@ -78,6 +87,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--seed", type=int, default=0, help="data-set seed")
     ap.add_argument("--count", type=int, default=None, help="objects per category")
+    ap.add_argument("--first", type=int, default=0,
+                    help="index of the first object per category (with --count)")
+    ap.add_argument("--sdf-only", action="store_true",
+                    help="no category split: the SDF segments named by majority")
     ap.add_argument("--cgal-compatible", action="store_true")
     ap.add_argument("--clusters", type=int, default=5)
     ap.add_argument("--smoothing", type=float, default=0.26)
@@ -87,8 +100,11 @@ def main() -> None:
     )
     ap.add_argument("--verbose", action="store_true", help="one line per object")
     a = ap.parse_args()
-    counts = None if a.count is None else {c: a.count for c in categories.CATEGORIES}
-    objs = dataset.generate_dataset(counts, seed=a.seed)
+    if a.count is None:
+        objs = dataset.generate_dataset(None, seed=a.seed)
+    else:
+        objs = [dataset.generate_object(c, i, a.seed) for c in categories.CATEGORIES
+                for i in range(a.first, a.first + a.count)]
     params = seg.SegmentationParams(
         clusters=a.clusters, smoothing=a.smoothing, cgal_compatible=a.cgal_compatible,
         reference_faces=a.reference_faces,
@@ -98,26 +114,34 @@ def main() -> None:
         t = time.perf_counter()
         s = seg.segment_mesh(o.vertices, o.faces, params)
         dt = time.perf_counter() - t
-        mapping = pm.map_segments_to_parts(o.vertices, o.faces, s, o.category)
+        if a.sdf_only:
+            mapping = pm.map_segments_to_parts(o.vertices, o.faces, s, o.category)
+        else:
+            naming = pn.name_parts(o.vertices, o.faces, s, o.category)
+            s = replace(s, segment=naming.segment, n_segments=naming.n_segments)
+            mapping = naming.part_of_segment
         r = evaluate(o, s, mapping) | dict(time=dt, faces=len(o.faces))
         rows.setdefault(o.category, []).append(r)
         if a.verbose:
             print(
                 f"{o.name:18s} {len(o.faces):6d} faces  {r['n_segments']:2d} segments  "
                 f"Rand {r['rand']:.3f}  clean {r['clean_parts']}/{r['n_parts']}  "
-                f"spanning {r['spanning']}  mapping {r['mapping']:.3f}  {dt:.2f} s",
+                f"spanning {r['spanning']}  mapping {r['mapping']:.3f}  "
+                f"{'all parts' if r['complete'] else 'REVIEW   '}  {dt:.2f} s",
                 flush=True,
             )
     mode = "cgal-compatible" if a.cgal_compatible else "default (weighted)"
     head = (
         "| category | objects | segments / object | Rand index | clean GT parts "
         "| spanning segments / object | mapping accuracy (area) | objects mapped >= 90% "
-        "| s / object |"
+        "| all parts named | s / object |"
     )
     ref = "" if a.cgal_compatible else f", reference_faces={a.reference_faces}"
-    print(f"\nseed {a.seed}, {mode} mode, k={a.clusters}, lambda={a.smoothing}{ref}\n")
+    naming = "SDF segments only" if a.sdf_only else "category split"
+    print(f"\nseed {a.seed}, {mode} mode, k={a.clusters}, lambda={a.smoothing}{ref}, "
+          f"{naming}\n")
     print(head)
-    print("|" + "---|" * 9)
+    print("|" + "---|" * 10)
     every = [r for rs in rows.values() for r in rs]
     for name, rs in [*rows.items(), ("all", every)]:
         m = {k: np.array([r[k] for r in rs]) for k in rs[0]}
@@ -126,7 +150,8 @@ def main() -> None:
             f"| {m['clean_parts'].sum()}/{m['n_parts'].sum()} "
             f"({m['clean_parts'].sum() / m['n_parts'].sum():.0%}) "
             f"| {m['spanning'].mean():.2f} | {m['mapping'].mean():.3f} "
-            f"| {np.count_nonzero(m['mapping'] >= 0.9)}/{len(rs)} | {m['time'].mean():.2f} |"
+            f"| {np.count_nonzero(m['mapping'] >= 0.9)}/{len(rs)} "
+            f"| {m['complete'].sum()}/{len(rs)} | {m['time'].mean():.2f} |"
         )
 
 

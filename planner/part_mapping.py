@@ -12,9 +12,10 @@ feature) and from the object's own geometry:
   highest point that is as wide as the handle,
 - **flashlight**: the head is the top zone above the largest outward step
   of the radius profile (measured on the ``-x`` side, away from switches),
-- **spray bottle**: the trigger head is everything above the neck of the
-  bottle, plus the thin trigger and nozzle reaching out towards ``+x`` above
-  the shoulder,
+  down to where its flare starts,
+- **spray bottle**: the trigger head is everything above the first outward
+  step over the bottle's neck, plus what lies outside the bottle's revolved
+  profile towards ``+x`` (the trigger reaching down over the shoulder),
 - **mug**: the handle is the (thin) material outside the body's outer
   radius towards ``+x``.
 
@@ -55,7 +56,12 @@ class MappingParams:
     ``step_window``: length fraction averaged on each side of a candidate
     radius step. ``mug_margin``: relative margin beyond the body's outer
     radius for handle faces. ``side_normal_z``: faces with ``|n_z|`` below
-    this count as side walls for radius profiles.
+    this count as side walls for radius profiles. ``neck_step``: a spray
+    bottle's trigger head starts where the radius first exceeds the neck's by
+    this fraction. ``flare_rise``: a flashlight head reaches down its flare while
+    the radius is above the narrowest below it by this fraction.
+    ``profile_margin``: relative margin beyond a bottle's revolved profile
+    for trigger faces.
     """
 
     min_share: float = 0.6
@@ -65,6 +71,9 @@ class MappingParams:
     step_window: float = 0.08
     mug_margin: float = 0.04
     side_normal_z: float = 0.7
+    neck_step: float = 0.1
+    flare_rise: float = 0.03
+    profile_margin: float = 0.1
 
 
 PARAMS = MappingParams()
@@ -79,6 +88,10 @@ class FaceGeometry:
     from the z axis, ``sdf`` metric SDF (metres), ``length`` the object's
     extent along z from ``z = 0`` (its maximum vertex z, metres),
     ``vertices`` (V, 3) the mesh vertices and ``faces`` (F, 3) int64.
+    ``points`` (S, 3) and ``point_normal`` (S, 3): points spread over the
+    surface by area (a fixed seed) with their face's normal, so that profiles
+    along z do not depend on how the surface is triangulated (a long face of
+    an imported cylinder has one centroid but covers its whole height).
     """
 
     centroid: np.ndarray
@@ -89,9 +102,27 @@ class FaceGeometry:
     length: float
     vertices: np.ndarray
     faces: np.ndarray
+    points: np.ndarray
+    point_normal: np.ndarray
 
 
-def face_geometry(vertices: np.ndarray, faces: np.ndarray, sdf: np.ndarray) -> FaceGeometry:
+def _surface_points(tri: np.ndarray, area: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` points on triangles ``tri`` (F, 3, 3) by area; returns (points (n, 3), face (n,))."""
+    rng = np.random.default_rng(0)  # fixed: the same mesh always gets the same zones
+    total = float(area.sum())
+    if total <= 0 or len(tri) == 0:
+        return tri.mean(axis=1), np.arange(len(tri))
+    face = np.searchsorted(np.cumsum(area) / total, rng.random(n), side="right")
+    face = np.minimum(face, len(tri) - 1)
+    u, w = rng.random(n), rng.random(n)
+    flip = u + w > 1.0
+    u[flip], w[flip] = 1.0 - u[flip], 1.0 - w[flip]
+    t = tri[face]
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + w[:, None] * (t[:, 2] - t[:, 0]), face
+
+
+def face_geometry(vertices: np.ndarray, faces: np.ndarray, sdf: np.ndarray,
+                  n_points: int = 20000) -> FaceGeometry:
     """Collect :class:`FaceGeometry` of a mesh (vertices (V, 3), faces (F, 3), sdf (F,))."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -101,6 +132,7 @@ def face_geometry(vertices: np.ndarray, faces: np.ndarray, sdf: np.ndarray) -> F
     normal = cross / np.where(dbl > 0, dbl, 1.0)[:, None]
     c = tri.mean(axis=1)
     zmax = float(v[np.unique(f), 2].max())
+    points, point_face = _surface_points(tri, 0.5 * dbl, n_points)
     return FaceGeometry(
         centroid=c,
         normal=normal,
@@ -110,6 +142,8 @@ def face_geometry(vertices: np.ndarray, faces: np.ndarray, sdf: np.ndarray) -> F
         length=max(zmax, 1e-9),
         vertices=v,
         faces=f,
+        points=points,
+        point_normal=normal[point_face],
     )
 
 
@@ -132,15 +166,15 @@ def weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
 def radius_profile(
     g: FaceGeometry, mask: np.ndarray, bins: int, *, reduce: str = "mean"
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Area-weighted radius of the faces in ``mask`` per z slice.
+    """Radius of the surface points in ``mask`` (S,) bool per z slice.
 
     Returns ``(z_centres (bins,), radius (bins,))`` over ``[0, length]``;
-    slices without faces are filled from the nearest slice that has some.
-    ``reduce`` is ``"mean"`` (area-weighted mean) or ``"max"``.
+    slices without points are filled from the nearest slice that has some.
+    ``reduce`` is ``"mean"`` (area-weighted mean, the points being spread by
+    area) or ``"max"``.
     """
-    z = g.centroid[mask, 2]
-    r = g.radius[mask]
-    w = g.area[mask]
+    z = g.points[mask, 2]
+    r = np.hypot(g.points[mask, 0], g.points[mask, 1])
     edges = np.linspace(0.0, g.length, bins + 1)
     idx = np.clip(np.searchsorted(edges, z, side="right") - 1, 0, bins - 1)
     if reduce == "max":
@@ -148,14 +182,19 @@ def radius_profile(
         np.maximum.at(prof, idx, r)
         has = np.isfinite(prof)
     else:
-        wsum = np.bincount(idx, w, bins)
-        prof = np.bincount(idx, w * r, bins) / np.where(wsum > 0, wsum, 1.0)
-        has = wsum > 0
+        cnt = np.bincount(idx, minlength=bins)
+        prof = np.bincount(idx, r, bins) / np.maximum(cnt, 1)
+        has = cnt > 0
     centres = 0.5 * (edges[1:] + edges[:-1])
     if not np.any(has):
         return centres, np.zeros(bins)
     prof = np.interp(centres, centres[has], prof[has])
     return centres, prof
+
+
+def _side_points(g: FaceGeometry, p: MappingParams) -> np.ndarray:
+    """(S,) bool: points on side walls on the ``-x`` half, away from handles and triggers."""
+    return (np.abs(g.point_normal[:, 2]) < p.side_normal_z) & (g.points[:, 0] <= 0)
 
 
 def largest_step(
@@ -231,12 +270,23 @@ def _screwdriver(g: FaceGeometry, names: tuple[str, ...], p: MappingParams) -> n
 def _flashlight(g: FaceGeometry, names: tuple[str, ...], p: MappingParams) -> np.ndarray:
     head, body = names.index("head"), names.index("body")
     L = g.length
-    side = (np.abs(g.normal[:, 2]) < p.side_normal_z) & (g.centroid[:, 0] <= 0)
-    z, prof = radius_profile(g, side, p.profile_bins)
+    z, prof = radius_profile(g, _side_points(g, p), p.profile_bins)
     window = max(2, int(round(p.step_window * p.profile_bins)))
     z_split, step = largest_step(z, prof, 0.5 * L, 0.95 * L, window)
     if not np.isfinite(z_split) or step <= 0:
         z_split = 0.75 * L
+    else:
+        # a flared head starts where its radius starts to rise: walk down from
+        # the step while the slice below is still wider than the narrowest of
+        # the window under it (a tapered body rises too, but more gently)
+        dz = z[1] - z[0]
+        k = int(np.searchsorted(z, z_split))
+        while k > window and z[k - 1] > 0.5 * L:
+            under = float(prof[k - 1 - window:k - 1].min())
+            if prof[k - 1] <= (1.0 + p.flare_rise) * under or prof[k - 1] > prof[k] * 1.001:
+                break
+            k -= 1
+        z_split = float(z[k] - 0.5 * dz)
     return np.where(g.centroid[:, 2] >= z_split, head, body)
 
 
@@ -244,36 +294,37 @@ def _spray_bottle(g: FaceGeometry, names: tuple[str, ...], p: MappingParams) -> 
     trig, bottle = names.index("trigger_head"), names.index("bottle")
     L = g.length
     zc = g.centroid[:, 2]
-    side = (np.abs(g.normal[:, 2]) < p.side_normal_z) & (g.centroid[:, 0] <= 0)
-    z, prof = radius_profile(g, side, p.profile_bins)
+    z, prof = radius_profile(g, _side_points(g, p), p.profile_bins)
     body_r = float(np.median(prof[(z > 0.1 * L) & (z < 0.5 * L)]))
     # shoulder: the highest slice of the lower body still near its full radius
     full = np.flatnonzero((prof > 0.75 * body_r) & (z < 0.8 * L))
     z_shoulder = float(z[full.max()]) if len(full) else 0.5 * L
     # neck: the narrowest slice above the shoulder; the trigger head starts at
-    # the outward step above it
-    upper = (z > z_shoulder) & (z < 0.95 * L)
-    if np.any(upper):
-        z_neck = float(z[upper][np.argmin(prof[upper])])
-        r_neck = float(prof[upper].min())
+    # the first outward step above it (a collar, or the housing itself)
+    upper = np.flatnonzero((z > z_shoulder) & (z < 0.95 * L))
+    if len(upper):
+        k_neck = int(upper[np.argmin(prof[upper])])
+        r_neck = float(prof[k_neck])
+        wider = np.flatnonzero(prof[k_neck:] > (1.0 + p.neck_step) * r_neck)
+        dz = z[1] - z[0]
+        z_split = float(z[k_neck + wider[0]] - 0.5 * dz) if len(wider) else float(z[k_neck])
     else:
-        z_neck, r_neck = z_shoulder, body_r
-    window = max(2, int(round(0.5 * p.step_window * p.profile_bins)))
-    z_split, step = largest_step(z, prof, z_neck, 0.95 * L, window)
-    if not np.isfinite(z_split) or step <= 0:
-        z_split = z_neck
+        z_split, r_neck = z_shoulder, body_r
     zone = np.where(zc >= z_split, trig, bottle)
-    # trigger and nozzle reach out towards +x over the shoulder
-    out = (zc > z_shoulder) & (g.centroid[:, 0] > 1.3 * r_neck)
-    zone[out] = trig
+    # the trigger (and anything else of the head) reaching down towards +x lies
+    # outside the bottle's revolved profile, measured on the side away from it
+    _, outer = radius_profile(g, g.points[:, 0] <= 0, p.profile_bins, reduce="max")
+    edges = np.linspace(0.0, L, p.profile_bins + 1)
+    idx = np.clip(np.searchsorted(edges, zc, side="right") - 1, 0, len(z) - 1)
+    limit = outer[idx] * (1.0 + p.profile_margin) + p.profile_margin * 0.1 * body_r
+    zone[(g.centroid[:, 0] > 0) & (g.radius > limit) & (zc > 0.5 * z_split)] = trig
     return zone
 
 
 def _mug(g: FaceGeometry, names: tuple[str, ...], p: MappingParams) -> np.ndarray:
     body, handle = names.index("body"), names.index("handle")
     # outer radius of the body per slice, from the side facing away from the handle
-    back = g.centroid[:, 0] <= 0
-    z, outer = radius_profile(g, back, p.profile_bins, reduce="max")
+    z, outer = radius_profile(g, g.points[:, 0] <= 0, p.profile_bins, reduce="max")
     edges = np.linspace(0.0, g.length, p.profile_bins + 1)
     idx = np.clip(np.searchsorted(edges, g.centroid[:, 2], side="right") - 1, 0, len(z) - 1)
     r_body = float(np.max(outer))
