@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 
 from planner.categories import Category
+from planner.part_naming import missing_part_reason
 
 OBJECT_SOURCES = ("generated", "imported")
-OBJECT_STATUSES = ("unsegmented", "segmented", "labelled", "templates_built")
+OBJECT_STATUSES = ("unsegmented", "segmented", "labelled", "templates_built", "needs_review")
 JOB_STATUSES = ("queued", "running", "done", "failed", "cancelled")
 JOB_FINAL_STATUSES = ("done", "failed", "cancelled")
 API_ROLES = ("robot", "tutor", "admin")
@@ -87,7 +88,10 @@ class ObjectRow(_ArrayRowEq):
     ``status``: one of ``OBJECT_STATUSES``: ``unsegmented`` (no current
     segmentation), ``segmented`` (current one has no labelled parts),
     ``labelled`` (it has parts), ``templates_built`` (labelled, and templates
-    of its category were stored after its labels were last saved).
+    of its category were stored after its labels were last saved),
+    ``needs_review`` (it has parts, but no face is named with one of the
+    built-in category's parts: not a complete instance until a tutor names it).
+    ``missing_parts``: those parts, in category order (empty otherwise).
     """
 
     id: int
@@ -105,6 +109,12 @@ class ObjectRow(_ArrayRowEq):
     version: int
     created_at: float
     status: str
+    missing_parts: tuple[str, ...] = ()
+
+    @property
+    def review(self) -> tuple[str, ...]:
+        """Why the object needs a tutor's review (empty when it does not)."""
+        return tuple(missing_part_reason(p) for p in self.missing_parts)
 
 
 @dataclass(frozen=True, eq=False)

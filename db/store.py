@@ -73,6 +73,7 @@ from db.rows import (
     VersionConflict,
     WeightsRow,
 )
+from planner.categories import CATEGORIES as BUILTIN_CATEGORIES
 from planner.categories import FUNCTIONAL_LABELS, Category, PartSpec
 
 logger = logging.getLogger(__name__)
@@ -105,18 +106,36 @@ def open_store(home: str | Path | None = None) -> Store:
     return Store(folder / DB_FILENAME)
 
 
+_REQUIRED_PARTS = " UNION ALL ".join(
+    f"SELECT '{c.name}', '{p}', {i}" for c in BUILTIN_CATEGORIES.values()
+    for i, p in enumerate(c.part_names)
+)
+"""The built-in categories' parts: every one must be named on a complete instance."""
+
 _OBJECT_SELECT = f"""
+WITH required(category, name, position) AS ({_REQUIRED_PARTS})
 SELECT o.*, CASE
     WHEN o.current_segmentation_id IS NULL THEN '{OBJECT_STATUSES[0]}'
     WHEN NOT EXISTS (SELECT 1 FROM parts p WHERE p.segmentation_id = o.current_segmentation_id)
         THEN '{OBJECT_STATUSES[1]}'
+    WHEN o.missing_parts IS NOT NULL THEN '{OBJECT_STATUSES[4]}'
     WHEN EXISTS (
         SELECT 1 FROM templates t JOIN segmentations s ON s.id = o.current_segmentation_id
         WHERE t.category = o.category AND t.created_at >= s.updated_at)
         THEN '{OBJECT_STATUSES[3]}'
     ELSE '{OBJECT_STATUSES[2]}'
 END AS status
-FROM objects o
+FROM (
+    SELECT o.*, (
+        SELECT json_group_array(r.name) FROM (
+            SELECT name FROM required r WHERE r.category = o.category AND NOT EXISTS (
+                SELECT 1 FROM parts p
+                WHERE p.segmentation_id = o.current_segmentation_id AND p.name = r.name)
+            ORDER BY position) r
+        HAVING count(*) > 0
+    ) AS missing_parts
+    FROM objects o
+) o
 """
 
 _PART_KEYS = frozenset(
@@ -1307,6 +1326,8 @@ def _object_row(r: sqlite3.Row) -> ObjectRow:
         gt_part_names=None if names is None else tuple(names),
         current_segmentation_id=r["current_segmentation_id"], version=r["version"],
         created_at=r["created_at"], status=r["status"],
+        missing_parts=tuple(codec.from_json(r["missing_parts"]) or ())
+        if r["status"] == OBJECT_STATUSES[4] else (),
     )
 
 

@@ -513,16 +513,35 @@ def test_object_status_follows_the_pipeline(store, rng):
     assert status() == "unsegmented"
     sid = segment_hammer(store, oid, rng, parts=False)
     assert status() == "segmented"
-    v = store.update_parts(sid, [{"name": "handle", "segment_ids": [0]}], expected_version=1)
+    both = [{"name": "handle", "segment_ids": [0]}, {"name": "head", "segment": 1}]
+    v = store.update_parts(sid, both, expected_version=1)
     assert status() == "labelled"
     store.add_templates([template_row(rng, 0.5, category="mug")])  # other category
     assert status() == "labelled"
     store.add_templates([template_row(rng, 0.5)])
     assert status() == "templates_built"
     assert [o.id for o in store.list_objects("hammer", status="templates_built")] == [oid]
-    store.update_parts(sid, [{"name": "head", "segment_ids": [1]}], expected_version=v)
+    v = store.update_parts(sid, both[::-1], expected_version=v)
     assert status() == "labelled"  # labels changed after the templates were built
     assert store.list_objects("mug") == []
+    assert store.get_object(oid).review == ()
+
+
+def test_an_object_missing_a_category_part_needs_review_until_every_part_is_named(store, rng):
+    oid = add_hammer(store, rng)
+    sid = segment_hammer(store, oid, rng, parts=False)
+    store.add_templates([template_row(rng, 0.5)])
+    v = store.update_parts(sid, [{"name": "handle", "segment_ids": [0, 1]}], expected_version=1)
+    obj = store.get_object(oid)
+    # needs_review wins over templates_built: the templates predate these labels anyway
+    assert obj.status == "needs_review" and obj.missing_parts == ("head",)
+    assert obj.review == ("no face is named 'head'",)
+    assert [o.id for o in store.list_objects(status="needs_review")] == [oid]
+    assert store.list_objects(status="labelled") == []
+    both = [{"name": "handle", "segment_ids": [0]}, {"name": "head", "segment": 1}]
+    store.update_parts(sid, both, expected_version=v)
+    obj = store.get_object(oid)
+    assert obj.status == "labelled" and obj.missing_parts == () and obj.review == ()
 
 
 # ----------------------------------------------------------------- atomicity
