@@ -33,8 +33,10 @@ NO_PART = "(none)"
 
 
 def object_label(obj) -> str:
-    """Dropdown text of an object: ``"<id>: <name> [<status>]"``."""
-    return f"{obj.id}: {obj.name} [{obj.status}]"
+    """Dropdown text of an object: ``"<id>: <name> [<status>]"``, and the parts a
+    ``needs_review`` object misses (``"... [needs_review] ! no handle"``)."""
+    missing = "".join(f" ! no {p}" for p in obj.missing_parts)
+    return f"{obj.id}: {obj.name} [{obj.status}]{missing}"
 
 
 class LabellingView:
@@ -164,8 +166,10 @@ class LabellingView:
                   f"segmentation {seg.id} ({seg.mode}), {seg.n_segments} segments, "
                   f"labels v{seg.version}")
         tail = f"  \n_{last}_" if last else ""
+        review = "".join(f"  \n**Needs review**: {r} (label it to clear the mark)"
+                         for r in s.obj.review)
         self.status_md.content = (f"**{s.obj.name}** ({s.obj.category}, {s.obj.n_faces} faces, "
-                                  f"{s.obj.status})  \n{segtxt}{tail}")
+                                  f"{s.obj.status})  \n{segtxt}{review}{tail}")
         present = [p.name for p in s.parts]
         self.legend.content = legend_html(s.category.part_names, present)
         if self.selected is None:
@@ -446,6 +450,7 @@ class LabellingView:
         """Segment again with other values and show the result beside the current one."""
         if self.session is None:
             return
+        from planner.part_naming import name_parts
         from planner.segmentation import SegmentationParams, segment_mesh
 
         s = self.session
@@ -455,6 +460,7 @@ class LabellingView:
         try:
             params = SegmentationParams(clusters=int(clusters), smoothing=float(smoothing))
             seg = segment_mesh(s.vertices, s.faces, params)
+            seg = name_parts(s.vertices, s.faces, seg, s.obj.category).apply(seg)
         finally:
             note.remove()
         proposal, _ = propose_parts(self.store, s.object_id, seg.segment, seg.sdf)

@@ -33,7 +33,7 @@ segments that lie in one zone keep their id.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -52,13 +52,16 @@ class NamingParams:
     ``split_segment_share``: ... or a piece holding this share of the
     segment's own area. ``split_min_area``: each such piece is at least this
     share of the surface. ``min_piece``: connected pieces of a split below this share of
-    the surface join their neighbour. ``mapping``: the zone rules' thresholds.
+    the surface join their neighbour. ``split``: False keeps the segments as
+    they are (only names them; ``--cgal-compatible`` results stay CGAL's).
+    ``mapping``: the zone rules' thresholds.
     """
 
     split_share: float = 0.25
     split_segment_share: float = 0.25
     split_min_area: float = 0.01
     min_piece: float = 0.002
+    split: bool = True
     mapping: pm.MappingParams = field(default_factory=pm.MappingParams)
 
 
@@ -99,6 +102,10 @@ class PartNaming:
     split: tuple[int, ...]
     part_share: dict[str, float]
     withheld: dict[str, str]
+
+    def apply(self, segmentation):
+        """``segmentation`` (a ``planner.segmentation.Segmentation``) with these segments."""
+        return replace(segmentation, segment=self.segment, n_segments=self.n_segments)
 
     @property
     def review(self) -> tuple[str, ...]:
@@ -285,7 +292,10 @@ def name_parts(vertices: np.ndarray, faces: np.ndarray, segmentation, category: 
                           {p: 0.0 for p in cat.part_names}, {})
     zone = pm.face_zones(v, f, segmentation.sdf, category, params.mapping)
     area = _face_area(v, f)
-    new, split = split_segments(seg, zone, area, _adjacency(v, f), params)
+    if params.split:
+        new, split = split_segments(seg, zone, area, _adjacency(v, f), params)
+    else:
+        new, split = seg.copy(), ()
     n_out = max(n_in, int(new.max()) + 1)
     names = _names_by_majority(new, n_out, zone, area, cat.part_names,
                                params.mapping.min_share)

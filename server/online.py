@@ -141,7 +141,7 @@ def _labelled_meshes(store: Store, category: str) -> list[tuple]:
             out.append((vertices, faces, np.asarray(obj.gt_face_part), obj.gt_part_names))
             continue
         seg = store.current_segmentation(obj.id)
-        if seg is not None and store.list_parts(seg.id):
+        if obj.status != "needs_review" and seg is not None and store.list_parts(seg.id):
             fp, names = store.face_parts(seg.id)
             out.append((vertices, faces, fp, names))
     return out

@@ -103,11 +103,16 @@ def resolve_object(store: Store, ref: str | int):
 
 @dataclass(frozen=True)
 class SegmentResult:
-    """A stored segmentation and the part each segment was mapped to (None = tutor)."""
+    """A stored segmentation and the part each segment was mapped to (None = tutor).
+
+    ``review``: why the naming misses a category part (empty when complete;
+    the object is then ``needs_review``).
+    """
 
     segmentation_id: int
     segmentation: object  # planner.segmentation.Segmentation
     part_of_segment: dict[int, str | None]
+    review: tuple[str, ...] = ()
 
 
 def default_parts(category: str, part_of_segment: dict[int, str | None]) -> list[dict]:
@@ -129,26 +134,33 @@ def default_parts(category: str, part_of_segment: dict[int, str | None]) -> list
 
 
 def segment_object(store: Store, object_id: int, params=None) -> SegmentResult:
-    """Segment a stored object, map segments to part names, store both.
+    """Segment a stored object, split and name its segments by part, store both.
 
-    The segmentation becomes the object's current one; parts that could be
-    mapped get the category's default functional labels, the rest are left
-    for the tutor.
+    The SDF segments are split where the category's geometry says
+    (:func:`planner.part_naming.name_parts`; not with ``cgal_compatible``,
+    whose segments stay CGAL's) and become the object's current
+    segmentation; parts that could be named get the category's default
+    functional labels, the rest are left for the tutor. A naming that misses
+    a category part leaves the object ``needs_review``.
     """
-    from planner.part_mapping import map_segments_to_parts
+    from planner.part_naming import NamingParams, name_parts
     from planner.segmentation import SegmentationParams, segment_mesh
 
     params = params or SegmentationParams()
     obj = store.get_object(object_id)
     vertices, faces = store.object_mesh(object_id)
     seg = segment_mesh(vertices, faces, params)
-    mapping = map_segments_to_parts(vertices, faces, seg, obj.category)
+    naming = name_parts(vertices, faces, seg, obj.category,
+                        NamingParams(split=not params.cgal_compatible))
+    seg = naming.apply(seg)
     seg_id = store.add_segmentation(
         object_id, segment=seg.segment, sdf=seg.sdf, params=params,
         mode="cgal_compatible" if params.cgal_compatible else "sdf_weighted",
-        parts=default_parts(obj.category, mapping),
+        parts=default_parts(obj.category, naming.part_of_segment),
     )
-    return SegmentResult(seg_id, seg, mapping)
+    if naming.review:
+        log.info("object %d (%s) needs review: %s", obj.id, obj.name, "; ".join(naming.review))
+    return SegmentResult(seg_id, seg, naming.part_of_segment, naming.review)
 
 
 def segment_ground_truth(store: Store, object_id: int, params=None) -> int:
@@ -551,13 +563,17 @@ def _run_resumable_job(store: Store, kind: str, params: dict, label: str,
 
 
 def demo_summary(store: Store, hand: str) -> dict:
-    """Per category: objects, segments, parts mapped and grasps of ``hand``."""
+    """Per category: objects, segments, parts mapped, grasps of ``hand``, templates, and
+    ``needs_review``: objects left out of templates and statistics until a tutor names
+    their missing part."""
     summary: dict[str, dict] = {}
     grasps = store.list_grasps(hand=hand)
     for obj in store.list_objects():
         row = summary.setdefault(obj.category, {"objects": 0, "segmented": 0, "segments": 0,
-                                                "parts": 0, "grasps": 0, "templates": 0})
+                                                "parts": 0, "grasps": 0, "templates": 0,
+                                                "needs_review": 0})
         row["objects"] += 1
+        row["needs_review"] += obj.status == "needs_review"
         seg = store.current_segmentation(obj.id)
         if seg is not None:
             row["segmented"] += 1

@@ -64,6 +64,8 @@ def load_instances(store: Store, category: str, *, labels: str = "ground-truth",
                     continue
                 idx = np.flatnonzero(obj.gt_face_part == obj.gt_part_names.index(part))
             else:
+                if obj.status == "needs_review":
+                    continue  # its named parts may hold the missing one: no complete instance
                 try:
                     idx, seg, row = pipeline.part_faces(store, obj.id, part)
                 except NotFound:

@@ -194,6 +194,9 @@ class ObjectOut(BaseModel):
     current_segmentation_id: int | None
     mesh_sha256: str
     import_report: list[str] = []
+    review: list[str] = Field(default_factory=list, description=(
+        "why the object needs a tutor's review (status needs_review): a part of its category "
+        "that no face is named with; empty otherwise"))
 
 
 def object_out(row) -> ObjectOut:
@@ -203,6 +206,7 @@ def object_out(row) -> ObjectOut:
         extents_m=tuple(float(e) for e in row.extents), status=row.status,
         version=row.version, current_segmentation_id=row.current_segmentation_id,
         mesh_sha256=row.mesh_sha256, import_report=list(row.params.get("repairs", [])),
+        review=list(row.review),
     )
 
 

@@ -124,7 +124,8 @@ def cmd_objects_list(args: argparse.Namespace) -> int:
         return 0
     print(f"{'id':>5}  {'name':<24} {'category':<13} {'faces':>7}  status")
     for r in rows:
-        print(f"{r.id:>5}  {r.name:<24} {r.category:<13} {r.n_faces:>7}  {r.status}")
+        why = f" ({'; '.join(r.review)})" if r.review else ""
+        print(f"{r.id:>5}  {r.name:<24} {r.category:<13} {r.n_faces:>7}  {r.status}{why}")
     return 0
 
 

@@ -28,10 +28,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
             say=print,
         )
     print(f"{'category':<13} {'objects':>7} {'segmented':>9} {'segments':>8} {'parts':>5} "
-          f"{'grasps':>6} {'templates':>9}")
+          f"{'grasps':>6} {'templates':>9} {'review':>6}")
     for name, row in summary.items():
         print(f"{name:<13} {row['objects']:>7} {row['segmented']:>9} {row['segments']:>8} "
-              f"{row['parts']:>5} {row['grasps']:>6} {row['templates']:>9}")
+              f"{row['parts']:>5} {row['grasps']:>6} {row['templates']:>9} "
+              f"{row['needs_review']:>6}")
+    review = sum(row["needs_review"] for row in summary.values())
+    if review:
+        print(f"{review} object(s) need review (a category part is not named): skipped by "
+              "template builds and part statistics; see: partgrasp objects list")
     if args.no_serve:
         return 0
     print("the REST API needs a key: partgrasp keys create --role robot (or tutor, admin)")

@@ -72,6 +72,8 @@ def cmd_segment(args: argparse.Namespace) -> int:
     )
     for seg_id, part in sorted(result.part_of_segment.items()):
         print(f"  segment {seg_id}: {part or '(for the tutor)'}")
+    for reason in result.review:
+        print(f"  needs review: {reason}")
     return 0
 
 
@@ -82,8 +84,9 @@ def add_parsers(sub: Subparsers) -> None:
         help="segment a mesh into parts with the Shape Diameter Function",
         description=(
             "SDF segmentation after Shapira et al. 2008 / CGAL. With MESH it writes --json OUT; "
-            "with --object ID it stores the segmentation and maps segments to the category's "
-            "part names."
+            "with --object ID it splits segments where the category's geometry says, names "
+            "them with the category's parts and stores both (an object whose naming misses a "
+            "part is marked needs_review)."
         ),
     )
     p.add_argument("mesh", nargs="?", metavar="MESH", help="mesh file to segment")

@@ -55,10 +55,18 @@ def test_assign_label_and_attributes_reach_the_store_and_survive_reload(view, st
     (part,) = other.list_parts(seg.id)
     assert (part.name, part.segment_ids, part.functional_label, part.grasp_prohibited,
             part.tasks) == ("handle", (0,), "attention", True, ("handover", "pour"))
-    assert other.get_object(obj.id).status == "labelled"
+    # the head is not named yet: marked for review, in the dropdown and the status text
+    assert other.get_object(obj.id).status == "needs_review"
+    assert f"{obj.id}: {obj.name} [needs_review] ! no head" in view.object_dd.options
+    assert "Needs review**: no face is named 'head'" in view.status_md.content
     other.close()
     fresh = LabelSession(view.store, obj.id)  # a browser reload builds a new session
     assert fresh.segment_part_names() == ["handle", None]
+    view.select_segment(1)
+    assert view.assign_part("head").ok  # naming every part clears the mark
+    assert view.store.get_object(obj.id).status == "labelled"
+    assert f"{obj.id}: {obj.name} [labelled]" in view.object_dd.options
+    assert "Needs review" not in view.status_md.content
 
 
 def test_version_conflict_is_reported_and_nothing_is_overwritten(view, store_path):
