@@ -66,6 +66,21 @@ STYLES: dict[str, dict[str, tuple[str, ...]]] = {
 }
 """Discrete style axes per category, in the order they are dealt."""
 
+EXTRA_STYLES: dict[str, dict[str, tuple[str, ...]]] = {
+    "hammer": {"head": ("cross_peen", "thin_claw")},
+    "spray_bottle": {"trigger": ("long", "plate")},
+    "mug": {"profile": ("wide", "deep_barrel")},
+}
+"""Styles added to an axis for objects past the category's default count.
+
+The first ``default_count`` objects of a category are dealt :data:`STYLES`
+alone, so the default data set (and every figure measured on it) stays as it
+was; asking for more objects (``--count hammer=30``) deals these too: thin
+cross-peen and claw heads (5-16 mm thick, where the generator's others are
+21-29 mm), trigger levers reaching down over the shoulder and flat plates,
+mugs 10-13 cm wide and barrels bulging by a fifth or more.
+"""
+
 MAX_RIPPLES = 14
 """Most grip rings / grooves / fins on one part: long parts get a coarser pitch
 instead of more faces."""
@@ -131,6 +146,16 @@ def object_seed(seed: int, category: str, index: int) -> int:
     return int(ss.generate_state(1, np.uint32)[0])
 
 
+def style_axes(category: str, index: int) -> dict[str, tuple[str, ...]]:
+    """The style axes object ``index`` is dealt from: :data:`STYLES`, and from the
+    category's default count on also :data:`EXTRA_STYLES`."""
+    axes = STYLES[category]
+    if index < categories.get(category).default_count:
+        return axes
+    extra = EXTRA_STYLES.get(category, {})
+    return {axis: names + extra.get(axis, ()) for axis, names in axes.items()}
+
+
 def object_styles(category: str, index: int, seed: int = 0) -> dict[str, str]:
     """Styles of object ``index``: each axis cycles with a seed-dependent offset.
 
@@ -139,7 +164,7 @@ def object_styles(category: str, index: int, seed: int = 0) -> dict[str, str]:
     first ``n_j`` objects, and for two axes the pairs run through all
     ``n_0 * n_1`` combinations before any repeats.
     """
-    axes = STYLES[category]
+    axes = style_axes(category, index)
     ss = np.random.SeedSequence([int(seed), zlib.crc32(category.encode()), 0x5717E5])
     offsets = ss.generate_state(len(axes))
     out, period = {}, 1
@@ -227,9 +252,14 @@ def _hammer(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manif
         hz, ty, bw = 2 * hr, 2 * hr, 2 * hr
     else:
         hz = d("head_height", 0.022, 0.032)
-        ty = d("head_thickness", 0.021, 0.029)
+        ty = d("head_thickness", *((0.008, 0.016) if head_style == "thin_claw"
+                                   else (0.021, 0.029)))
         bw = d("eye_block_length", 0.026, 0.036)
         rf = d.set("face_radius", d("face_radius_ratio", 0.43, 0.56) * hz)
+    if head_style == "cross_peen":
+        # a flat plate tb thick (y) round a thicker eye block; ty is the eye's
+        tb = d("blade_thickness", 0.005, 0.012)
+        ty = d.set("head_thickness", tb * d("eye_thickness_ratio", 1.2, 2.0))
 
     # ---- head, built around z = 0 and lifted so its top is at z = L ----
     head: list[Manifold] = []
@@ -243,6 +273,8 @@ def _hammer(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manif
         rr = hr * (1 + bulge * (1 - v * v)) * np.where(v < 0, back + (1 - back) * (1 + v), 1.0)
         rr *= _round_end(x + hl / 2, chamfer, 0.8) * _round_end(hl / 2 - x, chamfer, 0.8)
         head.append(shapes.along_x(shapes.revolve(rr, x, n_segments=nseg)))
+    elif head_style == "cross_peen":
+        head.extend(_cross_peen(d, bw, ty, tb, hz, nseg))
     else:
         p = d("eye_block_exponent", 2.5, 6.0)
         block = _mf().Manifold.extrude(
@@ -261,7 +293,7 @@ def _hammer(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manif
         xx = np.linspace(0, face_x, nz // 2)
         rr = np.interp(xx, xs, rs)
         head.append(shapes.along_x(shapes.revolve(rr, xx, n_segments=nseg)))
-        if head_style == "claw":
+        if head_style in ("claw", "thin_claw"):
             head.append(_claw(d, bw, ty, hz, 0.0, nseg, nz))
         else:
             nl = d("peen_neck_length", 0.008, 0.02)
@@ -317,6 +349,25 @@ def _hammer(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manif
     handle = shapes.revolve(r, z, n_segments=nseg).scale((sx, sy, 1.0))
 
     return [("handle", handle)] + [("head", h) for h in head]
+
+
+def _cross_peen(d: _Draw, bw: float, ty: float, tb: float, hz: float,
+                nseg: int) -> list[Manifold]:
+    """Eye block ``ty`` thick, a flat striking blade towards +x and a wedge peen towards
+    -x, both ``tb`` thick (y), around ``z = 0``; the peen's edge runs along y."""
+    mf = _mf()
+    p = d("eye_block_exponent", 2.5, 6.0)
+    eye = mf.Manifold.extrude(mf.CrossSection([shapes.superellipse(nseg, bw / 2, ty / 2, p)]), hz)
+    reach = d("face_reach", 0.03, 0.05)
+    peen = d("peen_length", 0.03, 0.05)
+    edge = d("peen_edge_ratio", 0.05, 0.15) * hz
+    e = TOL.embed
+    blade = shapes.hull(np.array([[x, y, z] for x in (bw / 2 - e, reach)
+                                  for y in (-tb / 2, tb / 2) for z in (-hz / 2, hz / 2)]))
+    wedge = shapes.hull(np.array(
+        [[-(bw / 2 - e), y, z] for y in (-tb / 2, tb / 2) for z in (-hz / 2, hz / 2)]
+        + [[-(bw / 2 + peen), y, z] for y in (-tb / 2, tb / 2) for z in (-edge / 2, edge / 2)]))
+    return [eye.translate((0, 0, -hz / 2)), blade, wedge]
 
 
 def _claw(d: _Draw, bw: float, ty: float, hz: float, zc: float, nseg: int, nz: int) -> Manifold:
@@ -582,16 +633,29 @@ def _spray_bottle(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str,
     ).translate((xf - TOL.embed, 0, z_noz))
 
     tstyle = styles["trigger"]
-    th = d("trigger_thickness", 0.004, 0.007)
-    wide = tstyle == "double"
-    tw = d("trigger_width", 0.02, 0.026) if wide else d("trigger_width", 0.012, 0.02)
+    if tstyle == "plate":
+        th, tw = d("trigger_thickness", 0.0025, 0.004), d("trigger_width", 0.024, 0.034)
+    else:
+        th = d("trigger_thickness", 0.004, 0.007)
+        wide = tstyle == "double"
+        tw = d("trigger_width", 0.02, 0.026) if wide else d("trigger_width", 0.012, 0.02)
     x_t = rc + 0.004 + th / 2 + d("trigger_offset", 0.0, 0.004)
     x_t = min(x_t, xfb - th)
     z_t0 = z_c1 + 0.25 * housing_h
-    z_t1 = body_h + 0.003 + (0.0 if tstyle == "double" else d("trigger_shortening", 0.0, 0.01))
+    if tstyle == "long":
+        # down over the shoulder, tilted out enough to clear the bottle
+        z_t1 = body_h - d("trigger_drop", 0.01, 0.03)
+    else:
+        z_t1 = body_h + 0.003 + (0.0 if tstyle == "double"
+                                 else d("trigger_shortening", 0.0, 0.01))
     length = z_t0 - z_t1
     ss = np.linspace(0.0, 1.0, nz)
-    if tstyle == "straight":
+    if tstyle == "long":
+        clear = float(np.interp(z_t1, z, r)) * d.params.get("flat_x_ratio", 1.0) + th + 0.003
+        tilt = max(np.deg2rad(d("trigger_tilt_deg", 5.0, 15.0)),
+                   float(np.arctan2(clear - x_t, length)))
+        phi = np.full_like(ss, d.set("trigger_tilt", tilt))
+    elif tstyle in ("straight", "plate"):
         tilt = np.deg2rad(d("trigger_tilt_deg", 3.0, 15.0))
         phi = np.full_like(ss, tilt)
     elif tstyle == "curved":
@@ -624,12 +688,14 @@ def _mug(d: _Draw, styles: dict[str, str], res: int) -> list[tuple[str, Manifold
     if profile == "tapered":
         k = d("base_radius_ratio", 0.72, 0.88)
         coef = (k, 1.0 - k, 0.0)
-    elif profile == "barrel":
-        bulge = d("barrel_ratio", 0.08, 0.16)
+    elif profile in ("barrel", "deep_barrel"):
+        bulge = d("barrel_ratio", *((0.08, 0.16) if profile == "barrel" else (0.18, 0.3)))
         coef = (1.0 - bulge, 4.0 * bulge, -4.0 * bulge)
     else:
         flare = d("flare_ratio", -0.03, 0.05)
         coef = (1.0, flare, 0.0)
+    if profile == "wide":
+        R = d.set("radius", d("wide_radius", 0.05, 0.065))
 
     def Rz(zv, coef=coef):
         u = np.asarray(zv, dtype=np.float64) / H

@@ -58,7 +58,7 @@ class NamingParams:
     """
 
     split_share: float = 0.25
-    split_segment_share: float = 0.25
+    split_segment_share: float = 0.1
     split_min_area: float = 0.01
     min_piece: float = 0.002
     split: bool = True

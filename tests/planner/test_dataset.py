@@ -379,3 +379,35 @@ def _box(sx: float, sy: float, sz: float, *, z: float = 0.0):
     import manifold3d
 
     return manifold3d.Manifold.cube((sx, sy, sz), center=True).translate((0.0, 0.0, z))
+
+
+def test_extra_styles_come_after_the_default_count_and_leave_the_default_set_alone(objects):
+    extra = {c: [dataset.generate_object(c, i, 0) for i in range(n, n + len(axes) * 5)]
+             for c, n, axes in ((c, categories.get(c).default_count, dataset.EXTRA_STYLES[c])
+                                for c in dataset.EXTRA_STYLES)}
+    for category, objs in extra.items():
+        for axis, names in dataset.EXTRA_STYLES[category].items():
+            assert set(names) <= {o.params["styles"][axis] for o in objs}, (category, axis)
+            assert not {o.params["styles"][axis] for o in by_category(objects, category)} & set(
+                names)
+        for o in objs:
+            m = tm(o)
+            assert m.is_watertight and m.body_count == 1, o.name
+            assert np.all(np.bincount(o.face_part, minlength=2) > 20), o.name
+            lo, hi = categories.get(category).length_m
+            assert lo <= o.extents[2] <= hi, (o.name, o.extents)
+    for o in extra["hammer"]:
+        if o.params["styles"]["head"] == "cross_peen":
+            # the blades reaching out in +-x are as thin as drawn
+            head = part_vertices(o, "head")
+            blade = head[np.abs(head[:, 0]) > 0.6 * o.params["eye_block_length"]]
+            assert np.ptp(blade[:, 1]) <= o.params["blade_thickness"] + EPS, o.name
+            assert o.params["blade_thickness"] <= 0.012
+    for o in extra["spray_bottle"]:
+        if o.params["styles"]["trigger"] == "long":
+            trig = part_vertices(o, "trigger_head")
+            body_h = o.params["length"] - sum(o.params[k] for k in (
+                "neck_height", "collar_height", "housing_height"))
+            assert trig[:, 2].min() < body_h - 0.009, o.name  # down over the shoulder
+    wide = [o for o in extra["mug"] if o.params["styles"]["profile"] == "wide"]
+    assert wide and all(np.ptp(part_vertices(o, "body")[:, 1]) > 0.099 for o in wide)

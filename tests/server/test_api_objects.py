@@ -82,7 +82,11 @@ def test_segmentation_and_parts(api):
     assert p["version"] == 1 and p["parts"] == [{
         "name": "handle", "segment_ids": [0, 1], "functional_label": "handle",
         "grasp_prohibited": False, "tasks": ["use"]}]
-    assert api.get(f"/api/v1/objects/{oid}").json()["status"] == "labelled"
+    # only the handle is named: the object is marked for review, with the reason
+    o = api.get(f"/api/v1/objects/{oid}").json()
+    assert o["status"] == "needs_review" and o["review"] == ["no face is named 'shaft'"]
+    (listed,) = api.get("/api/v1/objects").json()["items"]
+    assert listed["status"] == "needs_review" and listed["review"] == o["review"]
 
 
 def test_label_update_with_versions(api):
@@ -96,6 +100,8 @@ def test_label_update_with_versions(api):
     assert r.status_code == 200, r.text
     assert r.json()["version"] == 2
     assert r.json()["parts"][1]["grasp_prohibited"] is True
+    o = api.get(f"/api/v1/objects/{oid}").json()  # every part named: the mark is cleared
+    assert o["status"] == "labelled" and o["review"] == []
     # a second tutor who read version 1 is refused with the current version
     r = api.put(url, "tutor", json=body)
     assert r.status_code == 409 and r.json()["current_version"] == 2
