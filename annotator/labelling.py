@@ -34,6 +34,7 @@ from annotator.proposal import propose_parts
 from annotator.scene import SegmentedMesh, frame_camera, legend_html, segment_colors
 from annotator.state import TOL, EditResult, LabelSession
 from planner.categories import FUNCTIONAL_LABELS
+from planner.part_naming import name_parts
 from planner.segmentation import SegmentationParams, segment_mesh
 
 log = logging.getLogger(__name__)
@@ -47,8 +48,10 @@ MESSAGE_SHOWN = 400
 
 
 def object_label(obj) -> str:
-    """Dropdown text of an object: ``"<id>: <name> [<status>]"``."""
-    return f"{obj.id}: {obj.name} [{obj.status}]"
+    """Dropdown text of an object: ``"<id>: <name> [<status>]"``, and the parts a
+    ``needs_review`` object misses (``"... [needs_review] ! no handle"``)."""
+    missing = "".join(f" ! no {p}" for p in obj.missing_parts)
+    return f"{obj.id}: {obj.name} [{obj.status}]{missing}"
 
 
 class LabellingView:
@@ -208,9 +211,11 @@ class LabellingView:
                   f"segmentation {seg.id} ({escape(seg.mode)}), {seg.n_segments} segments, "
                   f"labels v{seg.version}")
         tail = f"  \n_{escape(last, MESSAGE_SHOWN)}_" if last else ""
+        review = "".join(f"  \n**Needs review**: {escape(r)} (label it to clear the mark)"
+                         for r in s.obj.review)
         self.status_md.content = (
             f"**{escape(s.obj.name)}** ({escape(s.obj.category)}, {s.obj.n_faces} faces, "
-            f"{escape(s.obj.status)})  \n{segtxt}{tail}")
+            f"{escape(s.obj.status)})  \n{segtxt}{review}{tail}")
         present = [p.name for p in s.parts]
         self.legend.content = legend_html(s.category.part_names, present)
         if self.selected is None:
@@ -517,6 +522,7 @@ class LabellingView:
         try:
             params = SegmentationParams(clusters=int(clusters), smoothing=float(smoothing))
             seg = segment_mesh(s.vertices, s.faces, params)
+            seg = name_parts(s.vertices, s.faces, seg, s.obj.category).apply(seg)
         finally:
             note.remove()
         proposal, _ = propose_parts(self.store, s.object_id, seg.segment, seg.sdf)
