@@ -4,6 +4,7 @@ Every operation is fuzzed (valid and invalid inputs) with an admin key on a
 store holding a few templates; job processes are not spawned.
 """
 
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -34,9 +35,12 @@ def fuzz(tmp_path, monkeypatch):
 
 
 def _operations():
-    app = create_app(make_settings(Path("/nonexistent")))  # only to read the schema
-    schema = schemathesis.openapi.from_asgi("/openapi.json", app)
-    return [f"{op.ok().method.upper()} {op.ok().path}" for op in schema.get_all_operations()]
+    # a throw-away store, only to read the schema at collection time (never a fixed path:
+    # a store left there by an older or newer schema would break collection)
+    with tempfile.TemporaryDirectory() as home:
+        app = create_app(make_settings(Path(home)))
+        schema = schemathesis.openapi.from_asgi("/openapi.json", app)
+        return [f"{op.ok().method.upper()} {op.ok().path}" for op in schema.get_all_operations()]
 
 
 @pytest.mark.parametrize("operation", _operations())
