@@ -58,7 +58,7 @@ def test_assign_label_and_attributes_reach_the_store_and_survive_reload(view, st
     # the head is not named yet: marked for review, in the dropdown and the status text
     assert other.get_object(obj.id).status == "needs_review"
     assert f"{obj.id}: {obj.name} [needs_review] ! no head" in view.object_dd.options
-    assert "Needs review**: no face is named 'head'" in view.status_md.content
+    assert "Needs review**: no face is named &#39;head&#39;" in view.status_md.content
     other.close()
     fresh = LabelSession(view.store, obj.id)  # a browser reload builds a new session
     assert fresh.segment_part_names() == ["handle", None]
