@@ -16,7 +16,7 @@ feature) and from the object's own geometry:
   bottle, plus the thin trigger and nozzle reaching out towards ``+x`` above
   the shoulder,
 - **mug**: the handle is the (thin) material outside the body's outer
-  radius towards ``+x``.
+  radius on the side of the farthest vertices (``+x`` in the canonical frame).
 
 Each rule labels every face with a *zone* (a part, or unknown); a segment is
 mapped to the part holding the largest share of its area when that share is
@@ -54,8 +54,10 @@ class MappingParams:
     screwdriver is handle where wider than this multiple of the shaft radius.
     ``step_window``: length fraction averaged on each side of a candidate
     radius step. ``mug_margin``: relative margin beyond the body's outer
-    radius for handle faces. ``side_normal_z``: faces with ``|n_z|`` below
-    this count as side walls for radius profiles.
+    radius for handle faces. ``mug_tip``: vertices within this relative
+    distance of a mug's largest radius show the side its handle is on.
+    ``side_normal_z``: faces with ``|n_z|`` below this count as side walls for
+    radius profiles.
     """
 
     min_share: float = 0.6
@@ -64,6 +66,7 @@ class MappingParams:
     shaft_width: float = 2.0
     step_window: float = 0.08
     mug_margin: float = 0.04
+    mug_tip: float = 0.04
     side_normal_z: float = 0.7
 
 
@@ -271,15 +274,21 @@ def _spray_bottle(g: FaceGeometry, names: tuple[str, ...], p: MappingParams) -> 
 
 def _mug(g: FaceGeometry, names: tuple[str, ...], p: MappingParams) -> np.ndarray:
     body, handle = names.index("body"), names.index("handle")
+    # the handle's side: +x in the canonical frame, found from the farthest vertices so that
+    # a mug turned about its axis (pybullet_data's mug.obj points its handle to +y) works too
+    v, vr = _vertex_radius(g)
+    tip = v[vr >= (1.0 - p.mug_tip) * vr.max(), :2].sum(axis=0)
+    side = tip / np.linalg.norm(tip) if np.linalg.norm(tip) > 0 else np.array([1.0, 0.0])
+    x = g.centroid[:, :2] @ side
     # outer radius of the body per slice, from the side facing away from the handle
-    back = g.centroid[:, 0] <= 0
+    back = x <= 0
     z, outer = radius_profile(g, back, p.profile_bins, reduce="max")
     edges = np.linspace(0.0, g.length, p.profile_bins + 1)
     idx = np.clip(np.searchsorted(edges, g.centroid[:, 2], side="right") - 1, 0, len(z) - 1)
     r_body = float(np.max(outer))
     limit = np.maximum(outer[idx], 0.0) * (1.0 + p.mug_margin) + p.mug_margin * 0.1 * r_body
     zone = np.full(len(g.area), body, dtype=np.int64)
-    zone[(g.centroid[:, 0] > 0) & (g.radius > limit)] = handle
+    zone[(x > 0) & (g.radius > limit)] = handle
     return zone
 
 

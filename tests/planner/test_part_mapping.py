@@ -51,6 +51,19 @@ def test_face_zones_follow_ground_truth_parts(category):
         assert a[zone == o.face_part].sum() / a.sum() > 0.88, o.name
 
 
+@pytest.mark.parametrize("angle", [np.pi / 2, 2.5, -2.0])
+def test_a_mug_turned_about_its_axis_still_has_its_handle_found(angle):
+    """pybullet_data's mug.obj points its handle to +y: the rule finds the handle's side."""
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    for o in objects():
+        if o.category != "mug":
+            continue
+        zone = pm.face_zones(o.vertices @ R.T, o.faces, np.zeros(len(o.faces)), "mug")
+        a = _area(o)
+        assert a[zone == o.face_part].sum() / a.sum() > 0.99, o.name
+
+
 def test_over_segmented_ground_truth_maps_piece_by_piece():
     # each ground-truth part cut into three slices along z: every slice keeps its part name
     accs = []
