@@ -8,13 +8,20 @@ and quad) holes filled. Every repair is reported as one human-readable
 line. Inputs that cannot be used raise :class:`MeshImportError` whose
 ``str`` is a one-line message meant to be shown to the user as is.
 
+A mesh of several shells is one object: debris shells are dropped, shells
+that overlap or touch are united and the others kept as separate bodies
+(:mod:`planner.mesh_shells`); ``keep_largest`` keeps the largest shell alone.
+Before any geometry is built, what the file declares (counts, GLB scene
+graph) is checked against :class:`ImportLimits` and against its bytes
+(:mod:`planner.mesh_limits`).
+
+Refusals that a setting would cure carry it as a remedy: ``str(e)`` names the
+keyword arguments below, and the CLI and REST API reword the error for their
+own options and fields (:meth:`MeshImportError.reworded`).
+
 ``mesh_to_ply_bytes`` / ``mesh_from_ply_bytes`` are the storage format: a
 binary PLY with float64 vertices whose faces keep their order, so that face
 ``i`` stays face ``i`` for the segmentation and the database.
-
-Several error messages name command-line options of ``partgrasp import``
-(``--units``, ``--largest-body``, ``--require-watertight``) next to the
-matching keyword argument, because they are read by people at the CLI.
 """
 
 from __future__ import annotations
@@ -29,35 +36,37 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from planner import mesh_shells
+from planner.mesh_limits import (
+    PYTHON_WORDING,
+    SUPPORTED_FORMATS,
+    Advice,
+    ImportLimits,
+    MeshImportError,
+    Remedy,
+    Wording,
+    binary_stl_count,
+    check_claims,
+    check_size,
+    over_limit,
+)
+
 if TYPE_CHECKING:  # trimesh is imported lazily: it is slow to import
     import trimesh
 
-logger = logging.getLogger(__name__)
+__all__ = [
+    "DEFAULT_LIMITS", "PYTHON_WORDING", "SUPPORTED_FORMATS", "UNIT_SCALE", "ImportLimits",
+    "ImportedMesh", "MeshImportError", "Wording", "load_mesh", "load_mesh_bytes",
+    "mesh_from_ply_bytes", "mesh_to_ply_bytes", "read_mesh",
+]
 
-SUPPORTED_FORMATS = ("obj", "stl", "ply", "off", "glb")
-"""File formats accepted by :func:`load_mesh`, by extension and content."""
+logger = logging.getLogger(__name__)
 
 UNIT_SCALE = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
 """Metres per file unit for the ``units`` argument."""
 
-
-class MeshImportError(ValueError):
-    """A mesh file cannot be imported; ``str(e)`` is a one-line message."""
-
-
-@dataclass(frozen=True)
-class ImportLimits:
-    """What an imported mesh may be.
-
-    ``min_extent_m`` / ``max_extent_m`` bound the largest axis-aligned extent
-    of the mesh after unit conversion, in metres; they catch unit mistakes.
-    ``max_file_bytes`` is checked before parsing.
-    """
-
-    max_faces: int = 500_000
-    min_extent_m: float = 0.005
-    max_extent_m: float = 3.0
-    max_file_bytes: int = 200 * 2**20
+DEFAULT_LIMITS = ImportLimits()
+"""The limits of :func:`load_mesh` when none are given."""
 
 
 @dataclass(frozen=True)
@@ -116,7 +125,7 @@ def load_mesh(
     path: str | Path,
     *,
     units: str = "m",
-    limits: ImportLimits = ImportLimits(),
+    limits: ImportLimits = DEFAULT_LIMITS,
     keep_largest: bool = False,
     require_watertight: bool = False,
 ) -> ImportedMesh:
@@ -126,9 +135,10 @@ def load_mesh(
     ----------
     path : the file; its extension names the expected format
     units : unit of the file's coordinates, a key of ``UNIT_SCALE``
-    limits : accepted face count, extent (metres) and file size
-    keep_largest : keep the largest body (by surface area) of a mesh with
-        several disconnected bodies instead of rejecting it
+    limits : accepted face count, extent (metres), file size, shells and
+        GLB scene structure
+    keep_largest : keep only the largest shell (by surface area) of a mesh
+        with several, instead of making one object of all of them
     require_watertight : reject a mesh that is still open after repair
         instead of noting it in the report
 
@@ -145,8 +155,7 @@ def load_mesh(
     if not path.is_file():
         what = "is a directory, not a file" if path.is_dir() else "not found"
         raise MeshImportError(f"{path}: {what}")
-    size = path.stat().st_size
-    _check_size(size, limits, name)
+    check_size(path.stat().st_size, limits, name)
     return _load(
         path.read_bytes(),
         path.suffix,
@@ -159,14 +168,15 @@ def load_mesh(
 
 
 def read_mesh(
-    path: str | Path, *, units: str = "m", limits: ImportLimits = ImportLimits()
+    path: str | Path, *, units: str = "m", limits: ImportLimits = DEFAULT_LIMITS
 ) -> ImportedMesh:
     """Read and check a mesh file without repairing it: face i stays face i.
 
     For commands whose output is per face of the input file (``partgrasp
-    segment MESH``). The same format, size, NaN and face-limit checks as
-    :func:`load_mesh` apply; duplicate vertices, degenerate faces, holes and
-    several bodies are left as they are (the SDF copes with them).
+    segment MESH``). The same format, size, declared-count, NaN and
+    face-limit checks as :func:`load_mesh` apply; duplicate vertices,
+    degenerate faces, holes and several shells are left as they are (the SDF
+    copes with them).
 
     Raises
     ------
@@ -176,7 +186,7 @@ def read_mesh(
     if not path.is_file():
         what = "is a directory, not a file" if path.is_dir() else "not found"
         raise MeshImportError(f"{path}: {what}")
-    _check_size(path.stat().st_size, limits, path.name)
+    check_size(path.stat().st_size, limits, path.name)
     data = path.read_bytes()
     report: list[str] = []
     vertices, faces, fmt = _read(data, path.suffix, name=path.name, units=units, limits=limits,
@@ -192,7 +202,7 @@ def load_mesh_bytes(
     file_type: str,
     *,
     units: str = "m",
-    limits: ImportLimits = ImportLimits(),
+    limits: ImportLimits = DEFAULT_LIMITS,
     keep_largest: bool = False,
     require_watertight: bool = False,
     name: str | None = None,
@@ -204,7 +214,7 @@ def load_mesh_bytes(
     messages.
     """
     label = name or "upload"
-    _check_size(len(data), limits, label)
+    check_size(len(data), limits, label)
     return _load(
         bytes(data),
         file_type,
@@ -366,10 +376,12 @@ def _resolve_format(data: bytes, file_type: str, name: str, report: list[str]) -
         supported = " ".join("." + f for f in SUPPORTED_FORMATS)
         raise MeshImportError(f"{name}: unsupported file type {ext}; use one of {supported}{hint}")
     if detected is None:
-        if claimed == "stl" and what == "binary data":
+        n_tri = binary_stl_count(data)
+        if claimed == "stl" and what == "binary data" and n_tri is not None:
             raise MeshImportError(
-                f"{name}: not a readable STL file: content is {what}"
-                " (a binary STL's size must match its triangle count; truncated?)"
+                f"{name}: not a readable STL file: its binary header declares {n_tri} "
+                f"triangles, which take {84 + 50 * n_tri} bytes, but the file has {len(data)} "
+                "(truncated, or the count is wrong)"
             )
         raise MeshImportError(f"{name}: not a readable {claimed.upper()} file: content is {what}")
     if detected != claimed:
@@ -389,16 +401,6 @@ def _count(n: int, noun: str) -> str:
     return f"1 {'vertex' if noun == 'vertices' else noun.removesuffix('s')}"
 
 
-def _check_size(size: int, limits: ImportLimits, name: str) -> None:
-    if size == 0:
-        raise MeshImportError(f"{name}: empty file")
-    if size > limits.max_file_bytes:
-        raise MeshImportError(
-            f"{name}: file is {size / 2**20:.1f} MiB, more than the limit of "
-            f"{limits.max_file_bytes / 2**20:.0f} MiB (ImportLimits.max_file_bytes)"
-        )
-
-
 def _load(
     data: bytes,
     file_type: str,
@@ -414,17 +416,22 @@ def _load(
     vertices, faces, fmt = _read(data, file_type, name=name, units=units, limits=limits,
                                  report=report)
     mesh = _clean(vertices, faces, name, report)
-    mesh = _single_body(mesh, name, keep_largest, report)
+    if keep_largest:
+        mesh = _keep_largest(mesh, report)
+    else:
+        mesh = _drop_debris(mesh, name, limits, report)
     _check_extent(float(mesh.extents.max()), units, limits, name)
     _orient_and_close(mesh, report)
+    mesh = _unite_shells(mesh, report)
 
     watertight = bool(mesh.is_watertight)
     if not watertight:
         detail = _openness(mesh)
         if require_watertight:
             raise MeshImportError(
-                f"{name}: mesh is not watertight after repair ({detail}); close it in a mesh "
-                "editor or import without --require-watertight (require_watertight=False)"
+                f"{name}: mesh is not watertight after repair ({detail})",
+                Advice("close it in a mesh editor or import",
+                       (Remedy("require_watertight", False),), "close it in a mesh editor"),
             )
         report.append(
             f"warning: mesh is not watertight after repair ({detail}); "
@@ -462,16 +469,15 @@ def _read(
     if units not in UNIT_SCALE:
         raise MeshImportError(f"unknown units {units!r}; use one of {', '.join(UNIT_SCALE)}")
     fmt = _resolve_format(data, file_type, name, report)
-    vertices, faces = _parse(data, fmt, name, report)
+    vertices, faces = _parse(check_claims(data, fmt, limits, name), fmt, name, report)
 
     if not np.isfinite(vertices).all():
         bad = int(np.count_nonzero(~np.isfinite(vertices).all(axis=1)))
         raise MeshImportError(f"{name}: NaN or infinite coordinates in {_count(bad, 'vertices')}")
     if len(faces) > limits.max_faces:
-        raise MeshImportError(
-            f"{name}: mesh has {len(faces)} faces, more than the limit of {limits.max_faces} "
-            "(ImportLimits.max_faces); decimate it first"
-        )
+        raise over_limit(
+            f"{name}: mesh has {len(faces)} faces, more than the limit of {limits.max_faces}",
+            "max_faces", len(faces), "decimate it first")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise MeshImportError(f"{name}: faces refer to vertices that do not exist")
 
@@ -490,8 +496,10 @@ def _parse(data: bytes, fmt: str, name: str, report: list[str]) -> tuple[np.ndar
     """
     import trimesh
 
+    # materials and textures are never used: not decoding them also keeps image bombs out
+    options = {"skip_materials": True} if fmt in ("glb", "obj") else {}
     try:
-        scene = trimesh.load_scene(io.BytesIO(data), file_type=fmt, process=False)
+        scene = trimesh.load_scene(io.BytesIO(data), file_type=fmt, process=False, **options)
         parts = scene.dump()
     except Exception as exc:  # trimesh's parsers raise many types; all mean "unreadable"
         reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:120]
@@ -551,33 +559,58 @@ def _clean(
     return mesh
 
 
-def _single_body(
-    mesh: trimesh.Trimesh, name: str, keep_largest: bool, report: list[str]
-) -> trimesh.Trimesh:
-    """Reject a mesh of several edge-connected bodies, or keep its largest one."""
-    from trimesh.graph import connected_component_labels
-
-    labels = connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
-    n_bodies = int(labels.max()) + 1
-    if n_bodies == 1:
+def _keep_largest(mesh: trimesh.Trimesh, report: list[str]) -> trimesh.Trimesh:
+    """Keep only the largest shell (by surface area) of a mesh of several."""
+    labels = mesh_shells.shell_labels(mesh.faces)
+    n_shells = int(labels.max()) + 1
+    if n_shells == 1:
         return mesh
-    area = np.bincount(labels, weights=mesh.area_faces, minlength=n_bodies)
+    area = np.bincount(labels, weights=mesh.area_faces, minlength=n_shells)
     largest = int(np.argmax(area))
-    share = 100.0 * area[largest] / area.sum()
-    if not keep_largest:
-        raise MeshImportError(
-            f"{name}: mesh has {n_bodies} disconnected bodies but one object is expected; "
-            f"the largest has {share:.1f}% of the surface area: use --largest-body "
-            "(keep_largest=True) to keep only it"
-        )
     keep = labels == largest
     mesh.update_faces(keep)
     mesh.remove_unreferenced_vertices()
     report.append(
-        f"kept the largest of {n_bodies} disconnected bodies ({share:.1f}% of the surface area); "
+        f"kept the largest of {n_shells} disconnected bodies "
+        f"({100.0 * area[largest] / area.sum():.1f}% of the surface area); "
         f"dropped {int(np.count_nonzero(~keep))} faces"
     )
     return mesh
+
+
+def _drop_debris(
+    mesh: trimesh.Trimesh, name: str, limits: ImportLimits, report: list[str]
+) -> trimesh.Trimesh:
+    """Drop debris shells; refuse more shells than ``limits.max_shells`` remain."""
+    keep, note = mesh_shells.drop_debris(mesh.vertices, mesh.faces)
+    if note:
+        mesh.update_faces(keep)
+        mesh.remove_unreferenced_vertices()
+        report.append(note)
+    labels = mesh_shells.shell_labels(mesh.faces)
+    n_shells = int(labels.max()) + 1
+    if n_shells > limits.max_shells:
+        area = np.bincount(labels, weights=mesh.area_faces, minlength=n_shells)
+        share = 100.0 * area.max() / area.sum()
+        raise MeshImportError(
+            f"{name}: mesh has {n_shells} separate shells, more than the limit of "
+            f"{limits.max_shells}",
+            Advice("use", (Remedy("keep_largest", True, f"keeps only the largest, {share:.1f}% "
+                                  "of the surface area"),),
+                   "join the shells or delete the loose ones in a mesh editor"),
+        )
+    return mesh
+
+
+def _unite_shells(mesh: trimesh.Trimesh, report: list[str]) -> trimesh.Trimesh:
+    """Unite shells that overlap or touch; keep the others as bodies of one object."""
+    import trimesh
+
+    united = mesh_shells.unite_shells(mesh.vertices, mesh.faces)
+    if united.n_bodies <= 1 and not united.report:
+        return mesh
+    report.extend(united.report)
+    return trimesh.Trimesh(vertices=united.vertices, faces=united.faces, process=False)
 
 
 def _fmt_length(metres: float) -> str:
@@ -585,7 +618,7 @@ def _fmt_length(metres: float) -> str:
 
 
 def _check_extent(extent_m: float, units: str, limits: ImportLimits, name: str) -> None:
-    """Reject absurd sizes and suggest the ``--units`` under which it would fit.
+    """Reject absurd sizes and suggest the ``units`` under which the mesh would fit.
 
     ``extent_m`` is the largest axis-aligned extent in metres, read as ``units``.
     """
@@ -597,18 +630,18 @@ def _check_extent(extent_m: float, units: str, limits: ImportLimits, name: str) 
     if accepted(extent_m):
         return
     in_file_units = extent_m / UNIT_SCALE[units]
-    fits = [
-        f"--units {u} ({_fmt_length(in_file_units * s)})"
+    fits = tuple(
+        Remedy("units", u, _fmt_length(in_file_units * s))
         for u, s in UNIT_SCALE.items()
         if u != units and accepted(in_file_units * s)
-    ]
-    hint = f"; wrong units? try {' or '.join(fits)}" if fits else "; check the file's units"
+    )
     if extent_m > limits.max_extent_m:
         bound = f"more than the accepted {_fmt_length(limits.max_extent_m)}"
     else:
         bound = f"less than the accepted {_fmt_length(limits.min_extent_m)}"
     raise MeshImportError(
-        f"{name}: mesh is {_fmt_length(extent_m)} across read as {units}, {bound}{hint}"
+        f"{name}: mesh is {_fmt_length(extent_m)} across read as {units}, {bound}",
+        Advice("wrong units? try", fits, "check the file's units"),
     )
 
 
@@ -632,23 +665,60 @@ def _orient_and_close(mesh: trimesh.Trimesh, report: list[str]) -> None:
             report.append(f"filled {_count(filled, 'holes')} ({_count(added, 'faces')} added)")
         repair.fix_winding(mesh)  # the fill follows the boundary; make sure it agrees
 
-    how = ""
-    if mesh.is_watertight:
-        repair.fix_inversion(mesh)  # positive volume
-    elif mesh.is_winding_consistent and _open_mesh_inverted(mesh):
-        mesh.invert()
-        how = "; open mesh, judged by its signed volume about its centroid"
+    labels = mesh_shells.shell_labels(mesh.faces)
+    how = _face_outward(mesh, labels)
 
     flipped = np.any(mesh.faces[: len(original)] != original, axis=1)
+    whole = np.zeros(len(flipped), dtype=bool)  # faces of shells flipped as a whole
+    n_shells = int(labels.max()) + 1
+    if n_shells > 1:
+        own = labels[: len(original)]
+        per_shell = np.bincount(own, weights=flipped, minlength=n_shells)
+        turned = per_shell == np.bincount(own, minlength=n_shells)
+        whole = turned[own]
     n_flipped = int(np.count_nonzero(flipped))
     if n_flipped == len(original):
         report.append(f"flipped winding of all {n_flipped} faces to face outward{how}")
-    elif n_flipped:
+        n_flipped = 0
+    elif np.any(whole):
+        report.append(f"flipped winding of all faces of {_count(int(turned.sum()), 'shells')} "
+                      "to face outward")
+        n_flipped = int(np.count_nonzero(flipped & ~whole))
+    if n_flipped:
         report.append(
             f"flipped winding of {_count(n_flipped, 'inconsistent faces')} to face outward"
         )
     if not mesh.is_winding_consistent:
         report.append("warning: winding could not be made consistent (non-manifold edges)")
+
+
+def _face_outward(mesh: trimesh.Trimesh, labels: np.ndarray) -> str:
+    """Invert each consistently wound shell that faces inward, in place.
+
+    A closed shell faces inward when its volume is negative, an open one as
+    judged by :func:`_open_mesh_inverted`. Returns how an open mesh of one
+    shell was judged (for the report), else "".
+    """
+    import trimesh
+
+    how = ""
+    n_shells = int(labels.max()) + 1
+    faces = mesh.faces.copy()
+    for k in range(n_shells):
+        idx = np.flatnonzero(labels == k)
+        shell = mesh if n_shells == 1 else trimesh.Trimesh(mesh.vertices, faces[idx],
+                                                            process=False)
+        if shell.is_watertight:
+            inward = shell.volume < 0
+        else:
+            inward = shell.is_winding_consistent and _open_mesh_inverted(shell)
+            if inward and n_shells == 1:
+                how = "; open mesh, judged by its signed volume about its centroid"
+        if inward:
+            faces[idx] = faces[idx, ::-1]
+    if np.any(faces != mesh.faces):
+        mesh.faces = faces
+    return how
 
 
 def _boundary_edges(mesh: trimesh.Trimesh) -> np.ndarray:

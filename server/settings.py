@@ -16,6 +16,13 @@ variable                       meaning                            default
 ``PARTGRASP_MAX_FACES``        largest uploaded mesh, faces       ``200000``
 ``PARTGRASP_MAX_TRANSFER_FACES`` largest mesh segmented per       ``50000``
                                transfer request
+``PARTGRASP_MAX_MESH_SHELLS``  separate shells of an uploaded     ``64``
+                               mesh (after debris is dropped)
+``PARTGRASP_MAX_MESH_NODES``   nodes of an uploaded GLB, and the  ``10000``
+                               mesh primitives they place
+``PARTGRASP_MAX_MESH_DEPTH``   how deeply a GLB's nodes nest      ``32``
+``PARTGRASP_MAX_MESH_ACCESSORS`` accessors, buffer views, meshes  ``10000``
+                               and primitives of a GLB
 ``PARTGRASP_REPORTS_DIR``      evaluation reports served at       ``<home>/reports``
                                ``/reports/``
 ``PARTGRASP_AUTH``             require API keys (``false`` only   ``true``
@@ -52,6 +59,18 @@ class Settings(BaseSettings):
     max_faces: int = Field(default=200_000, ge=4, description="largest uploaded mesh, in faces")
     max_transfer_faces: int = Field(
         default=50_000, ge=4, description="largest mesh a transfer request may segment"
+    )
+    # checked on what a mesh file declares, before it is built (planner.mesh_limits)
+    max_mesh_shells: int = Field(
+        default=64, ge=1, description="separate shells of an uploaded mesh, debris dropped"
+    )
+    max_mesh_nodes: int = Field(
+        default=10_000, ge=1, description="nodes of an uploaded GLB and the primitives they place"
+    )
+    max_mesh_depth: int = Field(default=32, ge=1, description="how deeply a GLB's nodes nest")
+    max_mesh_accessors: int = Field(
+        default=10_000, ge=1,
+        description="accessors, buffer views, meshes and primitives of an uploaded GLB",
     )
     reports_dir: Path | None = Field(
         default=None, description="folder served at /reports/ (None: <home>/reports)"

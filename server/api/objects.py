@@ -11,12 +11,12 @@ from db import NotFound
 from server.api.deps import (
     AUTH_RESPONSES,
     Admin,
-    PayloadTooLarge,
     Robot,
     SettingsDep,
     StoreDep,
     Tutor,
 )
+from server.api.meshes import OBJECT_FORM, load_upload
 from server.api.models import (
     MAX_PAGE,
     ConflictOut,
@@ -71,10 +71,11 @@ def upload_object(
     units: Annotated[Units, Form()] = "m",
     file_format: Annotated[MeshFormat | None, Form(
         description="format (default: the file name's extension)")] = None,
-    largest_body: Annotated[bool, Form()] = False,
+    largest_body: Annotated[bool, Form(
+        description="keep only the largest shell (default: unite the shells that overlap or "
+                    "touch, keep the others as bodies of the one object)")] = False,
 ) -> ObjectOut:
     """Import a mesh (validated and repaired like ``partgrasp import``) as a new object."""
-    from planner import mesh_io
     from server import pipeline
 
     pipeline.ensure_categories(store)
@@ -91,12 +92,9 @@ def upload_object(
             f"object name {object_name!r} must be 1-64 letters, digits, '_', '.' or '-'"
             " (give name=...)")
     data = file.file.read(settings.max_upload_bytes + 1)
-    limits = mesh_io.ImportLimits(max_faces=settings.max_faces,
-                                  max_file_bytes=settings.max_upload_bytes)
-    if len(data) > settings.max_upload_bytes:
-        raise PayloadTooLarge(f"{filename}: larger than {settings.max_upload_bytes} bytes")
-    mesh = mesh_io.load_mesh_bytes(data, file_format or ext or "", units=units, limits=limits,
-                                   keep_largest=largest_body, name=filename)
+    mesh = load_upload(data, file_format or ext or "", settings=settings,
+                       max_faces=settings.max_faces, units=units, wording=OBJECT_FORM,
+                       name=filename, keep_largest=largest_body)
     object_id = pipeline.store_imported(store, mesh, name=object_name, category=category)
     return object_out(store.get_object(object_id))
 

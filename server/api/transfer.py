@@ -35,6 +35,7 @@ from server.api.deps import (
     StoreDep,
     Unavailable,
 )
+from server.api.meshes import TRANSFER_FORM, TRANSFER_JSON, load_upload
 from server.api.models import (
     CloudObject,
     ErrorOut,
@@ -169,15 +170,11 @@ def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None
     T_robot_object = req.pose.matrix()
 
     if isinstance(req.object, MeshObject):
-        from planner import mesh_io
-
         data = req.object.data() if mesh_bytes is None else mesh_bytes
-        if len(data) > settings.max_upload_bytes:
-            raise PayloadTooLarge(f"mesh larger than {settings.max_upload_bytes} bytes")
-        limits = mesh_io.ImportLimits(max_faces=settings.max_transfer_faces,
-                                      max_file_bytes=settings.max_upload_bytes)
-        mesh = mesh_io.load_mesh_bytes(data, req.object.format, units=req.object.units,
-                                       limits=limits, name="object")
+        mesh = load_upload(data, req.object.format, settings=settings,
+                           max_faces=settings.max_transfer_faces, units=req.object.units,
+                           wording=TRANSFER_JSON if mesh_bytes is None else TRANSFER_FORM,
+                           name="object")
         frames = mesh_part_frames(mesh.vertices, mesh.faces, cat.name, wanted) if wanted else {}
         source = "segmentation"
         geometry = (mesh.vertices, mesh.faces)

@@ -67,6 +67,15 @@ def cmd_dataset_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+IMPORT_WORDING = {
+    "units": "--units {value}",
+    "keep_largest": "--largest-body",
+    "require_watertight": "without --require-watertight",
+    "max_faces": "--max-faces {value}",
+}
+"""How ``partgrasp import`` words the remedies of a refused mesh (``planner.mesh_io``)."""
+
+
 def cmd_import(args: argparse.Namespace) -> int:
     from planner import categories, mesh_io
     from server import pipeline
@@ -75,13 +84,16 @@ def cmd_import(args: argparse.Namespace) -> int:
         known = ", ".join(categories.CATEGORIES)
         raise UsageError(f"unknown category {args.category!r} (known: {known})")
     limits = mesh_io.ImportLimits(max_faces=args.max_faces)
-    mesh = mesh_io.load_mesh(
-        args.mesh,
-        units=args.units,
-        limits=limits,
-        keep_largest=args.largest_body,
-        require_watertight=args.require_watertight,
-    )
+    try:
+        mesh = mesh_io.load_mesh(
+            args.mesh,
+            units=args.units,
+            limits=limits,
+            keep_largest=args.largest_body,
+            require_watertight=args.require_watertight,
+        )
+    except mesh_io.MeshImportError as exc:
+        raise UsageError(exc.message(IMPORT_WORDING)) from None
     name = args.name or Path(args.mesh).stem
     with open_store(args) as store:
         object_id = pipeline.store_imported(store, mesh, name=name, category=args.category)
@@ -157,8 +169,10 @@ def add_parsers(sub: Subparsers) -> None:
         help="import a user's mesh (OBJ, STL, PLY, OFF, GLB) into the store",
         description=(
             "Validate and repair a mesh (duplicate vertices, degenerate faces, winding, small "
-            "holes), report what was done and store it. Unusable files are refused with a "
-            "one-line error and nothing is stored."
+            "holes), make one object of its shells (debris dropped, overlapping shells united), "
+            "report what was done and store it. What the file declares is checked against the "
+            "limits before it is built. Unusable files are refused with a one-line error and "
+            "nothing is stored."
         ),
     )
     p.add_argument("mesh", metavar="MESH")
@@ -166,7 +180,9 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("--name", help="object name (default: the file name)")
     add_units_option(p, help="units of the file")
     p.add_argument("--largest-body", action="store_true",
-                   help="keep the largest body of a mesh with several disconnected bodies")
+                   help="keep only the largest body of a mesh with several disconnected "
+                        "bodies (default: unite the shells that overlap or touch and keep the "
+                        "others as bodies of one object)")
     p.add_argument("--max-faces", type=int, default=500_000, help="face limit (default 500000)")
     p.add_argument("--require-watertight", action="store_true",
                    help="refuse meshes that stay open after repair")

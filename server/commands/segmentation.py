@@ -49,7 +49,10 @@ def cmd_segment(args: argparse.Namespace) -> int:
         from planner import mesh_io
         from planner.segmentation import segment_mesh
 
-        mesh = mesh_io.read_mesh(args.mesh, units=args.units)
+        try:
+            mesh = mesh_io.read_mesh(args.mesh, units=args.units)
+        except mesh_io.MeshImportError as exc:
+            raise UsageError(exc.message({"units": "--units {value}"})) from None
         seg = segment_mesh(mesh.vertices, mesh.faces, params)
         write_json(args.json, seg.to_json_dict())
         print(

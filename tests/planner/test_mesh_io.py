@@ -306,15 +306,33 @@ def test_nan_in_obj_text(tmp_path):
     _reject("NaN or infinite", _write(tmp_path, "nan.obj", obj))
 
 
-def test_disconnected_bodies(tmp_path):
+def test_separate_shells_are_kept_as_bodies_of_one_object(tmp_path):
     a = _box()
     b = _box()
     b.apply_translation([0.5, 0.0, 0.0])
     c = _sphere()
     c.apply_translation([0.0, 0.5, 0.0])
     path = _write(tmp_path, "three.stl", _export(trimesh.util.concatenate([a, b, c]), "stl"))
-    message = _reject("3 disconnected bodies", path)
-    assert "--largest-body" in message and "keep_largest=True" in message
+    m = load_mesh(path)
+    assert m.report[-1] == "kept 3 shells that touch no other as 3 separate bodies"
+    assert m.faces.shape == (12 + 12 + 1280, 3) and m.watertight
+    assert _volume(m) == pytest.approx(2 * 0.006 + _sphere().volume, rel=1e-6)
+    assert len(_raw(m.vertices, m.faces).split(only_watertight=False)) == 3
+
+
+def test_too_many_shells_names_keep_largest(tmp_path):
+    balls = []
+    for k in range(5):
+        ball = trimesh.creation.icosphere(subdivisions=1, radius=0.02)
+        ball.apply_translation([0.1 * k, 0.0, 0.0])
+        balls.append(ball)
+    path = _write(tmp_path, "balls.ply", _export(trimesh.util.concatenate(balls), "ply"))
+    message = _reject("5 separate shells, more than the limit of 4", path,
+                      limits=ImportLimits(max_shells=4))
+    assert message.endswith("use keep_largest=True (keeps only the largest, 20.0% of the "
+                            "surface area)")
+    m = load_mesh(path, limits=ImportLimits(max_shells=4), keep_largest=True)
+    assert m.faces.shape == (80, 3)
 
 
 def test_too_big_suggests_mm(tmp_path):
@@ -322,7 +340,7 @@ def test_too_big_suggests_mm(tmp_path):
     box = trimesh.creation.box(extents=(30.0, 40.0, 320.0))
     path = _write(tmp_path, "hammer.stl", _export(box, "stl"))
     message = _reject(r"320 m across read as m, more than the accepted 3 m", path)
-    assert message.endswith("wrong units? try --units mm (0.32 m)")
+    assert message.endswith("wrong units? try units='mm' (0.32 m)")
 
 
 def test_too_small_suggests_m(tmp_path):
@@ -330,7 +348,7 @@ def test_too_small_suggests_m(tmp_path):
     box = trimesh.creation.box(extents=(0.03, 0.04, 0.3))
     path = _write(tmp_path, "tiny.obj", _export(box, "obj"))
     message = _reject(r"0\.3 mm across read as mm, less than the accepted 5 mm", path, units="mm")
-    assert message.endswith("wrong units? try --units m (0.3 m)")
+    assert message.endswith("wrong units? try units='m' (0.3 m)")
 
 
 def test_extent_bounds_are_configurable(tmp_path):
@@ -365,7 +383,22 @@ def test_truncated_binary_stl(tmp_path):
 
 def test_corrupt_ply_body(tmp_path):
     data = _export(_sphere(), "ply")
-    _reject("could not read PLY file", _write(tmp_path, "cut.ply", data[: len(data) // 2]))
+    _reject("PLY header declares 642 vertex and 1280 face rows, which take 24344 bytes .*, but "
+            "the file holds 12064 after its header",
+            _write(tmp_path, "cut.ply", data[: len(data) // 2]))
+
+
+def test_each_interface_words_the_remedies_its_own_way(tmp_path):
+    box = trimesh.creation.box(extents=(30.0, 40.0, 320.0))  # millimetres, read as metres
+    path = _write(tmp_path, "hammer.stl", _export(box, "stl"))
+    with pytest.raises(MeshImportError) as info:
+        load_mesh(path)
+    problem = "hammer.stl: mesh is 320 m across read as m, more than the accepted 3 m"
+    cli = info.value.reworded({"units": "--units {value}"})
+    assert str(cli) == f"{problem}; wrong units? try --units mm (0.32 m)"
+    assert isinstance(cli, MeshImportError) and cli.problem == problem
+    # an interface that cannot set the units gets the advice without it
+    assert str(info.value.reworded({})) == f"{problem}; check the file's units"
 
 
 def test_unknown_extension(tmp_path):

@@ -140,3 +140,53 @@ def test_face_limit_applies(tmp_path):
                         files={"file": ("box.ply", box_ply())}, data={"category": "mug"})
         assert r.status_code == 422 and "12 faces" in r.json()["detail"], r.text
         assert store.counts()["objects"] == 0
+
+
+def _balls(n: int) -> bytes:
+    """``n`` separate icospheres of 80 faces in a row, as PLY bytes."""
+    import trimesh
+
+    balls = [trimesh.creation.icosphere(subdivisions=1, radius=0.01).apply_translation(
+        [0.03 * k, 0.0, 0.0]) for k in range(n)]
+    return trimesh.util.concatenate(balls).export(file_type="ply")
+
+
+def test_refusals_name_the_form_fields_never_a_cli_option(api):
+    r = _upload(api, box_ply((400.0, 400.0, 3000.0)))  # millimetres sent as metres
+    assert r.status_code == 422
+    assert r.json()["detail"].endswith("wrong units? try the form field units=mm (3 m)")
+    r = _upload(api, _balls(70), filename="balls.ply")
+    assert r.status_code == 422
+    detail = r.json()["detail"]
+    assert detail == ("balls.ply: mesh has 70 separate shells, more than the limit of 64; use "
+                      "the form field largest_body=true (keeps only the largest, 1.4% of the "
+                      "surface area)")
+    assert api.store.counts()["objects"] == 0
+    r = _upload(api, _balls(70), filename="balls.ply", largest_body="true")
+    assert r.status_code == 201 and r.json()["n_faces"] == 80
+
+
+def test_a_mesh_of_several_shells_is_one_object(api):
+    r = _upload(api, _balls(3), filename="three.ply", category="mug")
+    assert r.status_code == 201, r.text
+    assert r.json()["n_faces"] == 240
+    oid = r.json()["id"]
+    v, f = mesh_from_ply_bytes(api.get(f"/api/v1/objects/{oid}/mesh").content)
+    np.testing.assert_allclose(v.max(axis=0) - v.min(axis=0), [0.08, 0.02, 0.02], rtol=0.06)
+
+
+def test_face_limit_refusal_names_no_cli_option(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.auth import HEADER, create_key
+    from tests.server.apiutil import make_settings
+
+    app = create_app(make_settings(tmp_path, max_faces=10))
+    with TestClient(app) as client:
+        _, key = create_key(app.state.store(), "tutor")
+        r = client.post("/api/v1/objects", headers={HEADER: key},
+                        files={"file": ("box.ply", box_ply())}, data={"category": "mug"})
+        assert r.status_code == 422
+        assert r.json()["detail"] == ("box.ply: PLY declares 12 faces, more than the limit of "
+                                      "10; decimate it first")

@@ -229,3 +229,49 @@ def test_simulate_closes_the_hand_on_the_primitives(api):
     assert handle["simulated"]["collision"] and handle["joints"] == [0.04, 0.04]
     r = api.post("/api/v1/transfer", json=_request(object=obj, simulate=True, max_grasps=51))
     assert r.status_code == 422 and "max_grasps must be <= 50" in r.text
+
+
+def test_mesh_refusals_name_the_request_fields(api):
+    from tests.server.apiutil import box_ply
+
+    data = base64.b64encode(box_ply((40.0, 40.0, 300.0))).decode()  # millimetres as metres
+    r = api.post("/api/v1/transfer", json=_request(
+        object={"kind": "mesh", "format": "ply", "data_base64": data}))
+    assert r.status_code == 422
+    assert r.json()["detail"].endswith(
+        'wrong units? try object.units "mm" (0.3 m) or object.units "cm" (3 m)')
+    meta = {k: v for k, v in _request().items() if k != "object"}
+    r = api.post("/api/v1/transfer/upload", files={"file": ("t.ply", box_ply((40, 40, 300)))},
+                 data={"request": json.dumps(meta)})
+    assert r.status_code == 422
+    assert r.json()["detail"].endswith("wrong units? try the form field units=mm (0.3 m) or "
+                                       "the form field units=cm (3 m)")
+
+
+def test_a_mesh_bomb_is_refused_and_the_server_answers_on(tmp_path):
+    """Issue 14: a GLB placing one mesh 40,000 times took the server down for good."""
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.auth import HEADER, create_key
+    from tests.planner import mesh_bombs
+    from tests.server.apiutil import box_ply, make_settings
+
+    app = create_app(make_settings(tmp_path, max_upload_bytes=4 * 2**20))
+    with TestClient(app) as client:
+        store = app.state.store()
+        headers = {HEADER: create_key(store, "robot")[1]}
+        for copies, words in ((40_000, "GLB has 40000 nodes, more than the limit of 10000"),
+                              (40, "GLB scene places 51200 faces")):
+            bomb, _ = mesh_bombs.glb_instancing(copies)
+            body = _request(object={"kind": "mesh", "format": "glb",
+                                    "data_base64": base64.b64encode(bomb).decode()})
+            r = client.post("/api/v1/transfer", headers=headers, json=body)
+            assert r.status_code == 422 and words in r.json()["detail"], r.text
+            assert "--" not in r.json()["detail"]
+        assert client.post("/api/v1/transfer", headers=headers, json=_request()).status_code == 200
+        good = base64.b64encode(box_ply()).decode()
+        body = _request(object={"kind": "mesh", "format": "ply", "data_base64": good})
+        r = client.post("/api/v1/transfer", headers=headers, json=body)
+        assert r.status_code == 200, r.text
+        assert store.counts()["objects"] == 0

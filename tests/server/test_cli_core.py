@@ -140,6 +140,49 @@ def test_import_rejects_with_one_line_and_stores_nothing(capsys, home, tmp_path)
     assert "objects: 0" in out
 
 
+def test_import_of_several_shells_stores_one_object(capsys, home, tmp_path):
+    a = trimesh.creation.box(extents=(0.03, 0.03, 0.3))
+    b = trimesh.creation.box(extents=(0.1, 0.03, 0.03))
+    b.apply_translation([0.0, 0.0, 0.15])  # a cross-piece through the top of the stick
+    c = trimesh.creation.box(extents=(0.03, 0.03, 0.03))
+    c.apply_translation([0.2, 0.0, 0.0])  # and a block apart from both
+    path = tmp_path / "three.obj"
+    trimesh.util.concatenate([a, b, c]).export(path)
+    code, out, _ = run(capsys, "import", str(path), "--category", "hammer")
+    assert code == 0
+    assert "united 2 overlapping or touching shells into 1 body" in out
+    assert "kept 1 shell that touches no other as a separate body" in out
+    with Store(home / "partgrasp.sqlite") as store:
+        (obj,) = store.list_objects()
+        assert obj.name == "three"
+
+
+def test_import_refusals_name_the_command_line_options(capsys, home, tmp_path):
+    balls = trimesh.util.concatenate([
+        trimesh.creation.icosphere(subdivisions=1, radius=0.01).apply_translation([0.03 * k, 0, 0])
+        for k in range(70)])
+    path = tmp_path / "balls.ply"
+    balls.export(path)
+    code, _, err = run(capsys, "import", str(path), "--category", "hammer")
+    assert code == 2 and "70 separate shells, more than the limit of 64" in err
+    assert err.rstrip().endswith("use --largest-body (keeps only the largest, 1.4% of the "
+                                 "surface area)")
+    code, _, err = run(capsys, "import", str(path), "--category", "hammer", "--max-faces", "100")
+    assert code == 2 and "PLY declares 5600 faces, more than the limit of 100" in err
+    assert err.rstrip().endswith("decimate it first or raise the limit with --max-faces 5600")
+    ball = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    ball.update_faces(~np.any(ball.faces == 0, axis=1))  # a pentagonal hole: stays open
+    open_ball = tmp_path / "open.ply"
+    ball.export(open_ball)
+    code, _, err = run(capsys, "import", str(open_ball), "--category", "hammer",
+                       "--require-watertight")
+    assert code == 2 and err.rstrip().endswith(
+        "close it in a mesh editor or import without --require-watertight")
+    assert "keep_largest" not in err and "ImportLimits" not in err
+    code, out, _ = run(capsys, "db", "info")
+    assert "objects: 0" in out
+
+
 def test_db_check_finds_a_corrupted_row(capsys, home, tmp_path):
     run(capsys, "import", str(_box_file(tmp_path)), "--category", "hammer")
     code, out, _ = run(capsys, "db", "check")
