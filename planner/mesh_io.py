@@ -423,6 +423,11 @@ def _load(
     _check_extent(float(mesh.extents.max()), units, limits, name)
     _orient_and_close(mesh, report)
     mesh = _unite_shells(mesh, report)
+    if len(mesh.faces) > limits.max_faces:  # the union cuts faces where shells cross
+        raise over_limit(
+            f"{name}: mesh has {len(mesh.faces)} faces once its shells are united, more than "
+            f"the limit of {limits.max_faces}", "max_faces", len(mesh.faces),
+            "decimate it first")
 
     watertight = bool(mesh.is_watertight)
     if not watertight:

@@ -11,7 +11,7 @@ import pytest
 import trimesh
 
 from planner import mesh_shells
-from planner.mesh_io import load_mesh, load_mesh_bytes
+from planner.mesh_io import ImportLimits, MeshImportError, load_mesh, load_mesh_bytes
 from planner.part_mapping import map_segments_to_parts
 from planner.segmentation import segment_mesh
 
@@ -100,6 +100,17 @@ def test_two_shell_mug_keeps_its_handle_and_both_parts_are_named(open_ends):
     radius = np.hypot(*m.vertices[m.faces].mean(axis=1)[:, :2].T)
     assert np.all(names[radius > 1.02 * R_OUT] == "handle")  # the handle outside the wall
     assert np.all(names[radius < R_OUT - 1e-6] == "body")  # the cup's inside and bottom
+
+
+def test_the_face_limit_applies_to_the_united_mesh():
+    cup = _trimesh(_cup())
+    data = _obj(cup, _handle())
+    n_in = len(cup.faces) + len(_handle().faces)
+    n_out = load_mesh_bytes(data, "obj").faces.shape[0]
+    assert n_out > n_in  # the union cuts faces where the handle enters the wall
+    with pytest.raises(MeshImportError, match=f"mesh has {n_out} faces once its shells are "
+                       f"united, more than the limit of {n_in}"):
+        load_mesh_bytes(data, "obj", limits=ImportLimits(max_faces=n_in))
 
 
 def test_touching_boxes_are_united_into_one_body():
