@@ -32,7 +32,8 @@ from planner.sdf import compute_sdf  # noqa: E402
 from planner.sim import GraspSim  # noqa: E402
 
 SHORT = {"start_collision": "start", "penetration": "penetr.",
-         "fewer_than_two_fingers": "<2 fingers", "not_force_closure": "no FC"}
+         "fewer_than_two_fingers": "<2 fingers", "not_force_closure": "no FC",
+         "off_part": "off part"}
 
 
 def main() -> None:

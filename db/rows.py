@@ -188,7 +188,9 @@ class TemplateRow(_ArrayRowEq):
     ``T_part_tcp`` is the (optimised) pose R'_j, ``T_part_tcp_initial`` the pose
     R_j before the local optimisation; both ``(4, 4)`` float64 in the part frame.
     ``transferability`` is T(g_j) = sum_i w_i q_i; ``q0`` collision rate,
-    ``q1`` mean epsilon, ``q2`` force-closure rate, ``sc`` transfer success rate.
+    ``q1`` mean epsilon, ``q2`` force-closure rate, ``sc`` transfer success rate,
+    ``part_touch`` the mean share of its transfers' contacts on the target part
+    (None for templates stored before it was measured).
     """
 
     id: int
@@ -204,6 +206,7 @@ class TemplateRow(_ArrayRowEq):
     q1: float
     q2: float
     sc: float
+    part_touch: float | None
     optimised: bool
     seed: int | None
     source_grasp_id: int | None

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import numbers
 import os
 import sqlite3
 import threading
@@ -859,6 +860,7 @@ class Store:
         Each row: ``category``, ``part_name`` (in its vocabulary), ``hand``,
         ``T_part_tcp`` (4, 4) rigid, ``transferability`` (finite), ``q0``,
         ``q2``, ``sc`` in [0, 1], ``q1`` >= 0, ``optimised`` bool; optional
+        ``part_touch`` in [0, 1] (default None: not measured),
         ``T_part_tcp_initial`` (default ``T_part_tcp``), ``functional_label``
         and ``tasks`` (default: the vocabulary's), ``seed``, ``source_grasp_id``.
         """
@@ -881,11 +883,16 @@ class Store:
                 f"template rows {np.flatnonzero(~ok).tolist()}: T must be finite, q0, q2, sc "
                 "in [0, 1] and q1 >= 0"
             )
+        touch = [r.get("part_touch") for r in items]
+        bad = [i for i, t in enumerate(touch)
+               if t is not None and not (isinstance(t, numbers.Real) and 0 <= t <= 1)]
+        if bad:
+            raise ValueError(f"template rows {bad}: part_touch must be None or in [0, 1]")
         ids = []
         with self.transaction():
             cats: dict[str, CategoryRow] = {}
             hands: set[str] = set()
-            for r, qr in zip(items, q, strict=True):
+            for r, qr, tr in zip(items, q, touch, strict=True):
                 cat = cats.get(r["category"]) or self.get_category(r["category"])
                 cats[cat.name] = cat
                 spec = cat.part(r["part_name"]) if r["part_name"] in cat.part_names else None
@@ -899,13 +906,14 @@ class Store:
                 cur = self._exec(
                     "INSERT INTO templates(category, part_name, functional_label, tasks, hand,"
                     " T_part_tcp, T_part_tcp_initial, transferability, q0, q1, q2, sc,"
-                    " optimised, seed, source_grasp_id, created_at)"
-                    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    " optimised, seed, source_grasp_id, created_at, part_touch)"
+                    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (cat.name, r["part_name"], label, codec.to_json(list(tasks)), r["hand"],
                      codec.transform_to_blob(r["T_part_tcp"]),
                      codec.transform_to_blob(r["T_part_tcp_initial"]), *map(float, qr),
                      int(bool(r["optimised"])), None if seed is None else int(seed),
-                     None if src is None else int(src), self._now()),
+                     None if src is None else int(src), self._now(),
+                     None if tr is None else float(tr)),
                 )
                 ids.append(int(cur.lastrowid))
         return ids
@@ -1359,7 +1367,8 @@ def _template_row(r: sqlite3.Row) -> TemplateRow:
         hand=r["hand"], T_part_tcp=codec.blob_to_transform(r["T_part_tcp"]),
         T_part_tcp_initial=codec.blob_to_transform(r["T_part_tcp_initial"]),
         transferability=r["transferability"], q0=r["q0"], q1=r["q1"], q2=r["q2"], sc=r["sc"],
-        optimised=bool(r["optimised"]), seed=r["seed"], source_grasp_id=r["source_grasp_id"],
+        part_touch=r["part_touch"], optimised=bool(r["optimised"]), seed=r["seed"],
+        source_grasp_id=r["source_grasp_id"],
         created_at=r["created_at"],
     )
 

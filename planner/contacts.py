@@ -101,6 +101,28 @@ class Contacts:
         return int(np.unique(self.link[self.link >= 0]).size)
 
 
+MIN_PART_TOUCH = 0.5
+"""A grasp is on a part when at least this share of its contacts lie on the part's faces.
+
+The one rule for "which part does a grasp touch": the planner keeps only grasps
+on the part they are planned for, a transfer off the target's part is no
+success, and a template candidate whose transfers lie mostly off the part is
+rejected (:func:`touches_part`).
+"""
+
+
+def touches_part(share: float | np.ndarray) -> bool | np.ndarray:
+    """Whether a part-touch share (see :func:`part_touch`) means the grasp is on the part.
+
+    Args:
+        share: float or array of shares in [0, 1].
+
+    Returns:
+        bool, or a bool array of ``share``'s shape.
+    """
+    out = np.asarray(share, dtype=np.float64) >= MIN_PART_TOUCH
+    return bool(out) if out.ndim == 0 else out
+
 
 def part_touch(points: np.ndarray, mesh: Any, part_faces: np.ndarray) -> float:
     """Fraction of contact points that lie on a part of the object.

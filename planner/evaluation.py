@@ -10,7 +10,9 @@ what each fold sees:
    are the pool grasps planned on instances other than ``o``; their T is
    computed from their transfers to the instances other than their source and
    ``o``, and their observed success is their transfer to ``o``. Transfers do
-   not depend on the fold, so every fold reads the same matrix.
+   not depend on the fold, so every fold reads the same matrix. As a template
+   build does, a fold rejects the grasps whose transfers (without ``o``) touch
+   mostly another part (:func:`planner.templates.on_its_part`).
 2. *Optimisation* (:func:`optimise_part_unit`): in each fold the top
    ``top_fraction`` of the templates by T are optimised with Subplex
    (:mod:`planner.templates`), the objective being T over up to
@@ -19,8 +21,10 @@ what each fold sees:
    the optimised pose is then applied to ``o``.
 3. *Summary* (:func:`summarise`): per category and part, the success rate over
    all templates, over the 5 % best by T, and over the 5 % best optimised
-   (Fig. 6); the success rate of the top p % by T (Fig. 7); and Spearman's rank
-   correlation between T and observed success.
+   (Fig. 6); the success rate of the top p % by T (Fig. 7); Spearman's rank
+   correlation between T and observed success; and the part touch of the
+   templates on the left-out object (the share of the closed hand's contacts
+   on its part, which the paper's success does not check).
 
 Beyond the paper, ``EvalSettings.physics`` executes every collision-free
 transfer in pybullet's dynamics (:func:`physics_check`: close with force, lift,
@@ -40,7 +44,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.hands import HandDescriptor, get_hand
-from planner.templates import OptimiserSettings, TransferEvaluator, optimise_candidate
+from planner.templates import (
+    OptimiserSettings,
+    TransferEvaluator,
+    on_its_part,
+    optimise_candidate,
+)
 from planner.transfer import (
     PartInstance,
     SimCache,
@@ -138,27 +147,25 @@ class Pool:
 
 def assemble_pool(units: Sequence[dict], m: int) -> Pool:
     """Stack :func:`pool_unit` results (any order) into a :class:`Pool`, by source."""
-    T, src, att, col, fc, eps, phys = [], [], [], [], [], [], []
+    T, src, outs, phys = [], [], [], []
     for u in sorted(units, key=lambda u: u["source"]):
         g = len(u["T"])
         if g == 0:
             continue
         if "physics" in u:
             phys.append(np.asarray(u["physics"], dtype=bool).reshape(g, m))
-        o = TransferOutcomes.from_json_dict(u["outcomes"])
+        outs.append(TransferOutcomes.from_json_dict(u["outcomes"]))
         T.append(np.asarray(u["T"], dtype=np.float64).reshape(g, 4, 4))
         src.append(np.full(g, u["source"], dtype=np.int64))
-        att.append(o.attempted)
-        col.append(o.collision)
-        fc.append(o.force_closure)
-        eps.append(o.epsilon)
     if not T:
         z = np.zeros((0, m), dtype=bool)
         return Pool(np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64),
-                    TransferOutcomes(z, z, z, np.zeros((0, m))))
-    return Pool(np.concatenate(T), np.concatenate(src),
-                TransferOutcomes(np.concatenate(att), np.concatenate(col), np.concatenate(fc),
-                                 np.concatenate(eps)),
+                    TransferOutcomes(z, z, z, np.zeros((0, m)), np.zeros((0, m)),
+                                     np.zeros((0, m), dtype=np.int64)))
+    stacked = TransferOutcomes(*(np.concatenate([getattr(o, f) for o in outs])
+                                 for f in ("attempted", "collision", "force_closure", "epsilon",
+                                           "part_touch", "contacts")))
+    return Pool(np.concatenate(T), np.concatenate(src), stacked,
                 np.concatenate(phys) if len(phys) == len(T) else None)
 
 
@@ -181,6 +188,10 @@ class Fold:
         templates: (n,) int64 pool indices of the fold's templates, best T first.
         T: (n,) float64 their T (computed without ``o``).
         success: (n,) bool their transfer to ``o`` succeeded.
+        part_touch: (n,) float64 part touch of their transfer to ``o`` (NaN where
+            the closed hand touched nothing).
+        rejected: pool grasps not planned on ``o`` that the build-time rule
+            rejected (their transfers without ``o`` lie mostly off the part).
         physics: (n,) bool held on ``o`` in the dynamics check (None if not run).
     """
 
@@ -188,23 +199,29 @@ class Fold:
     templates: np.ndarray
     T: np.ndarray
     success: np.ndarray
+    part_touch: np.ndarray
+    rejected: int = 0
     physics: np.ndarray | None = None
 
 
 def folds(pool: Pool, m: int, w: np.ndarray) -> list[Fold]:
-    """The m folds of a part: templates ranked by T without the left-out object."""
+    """The m folds of a part: templates on their part, ranked by T without the left-out object."""
     out = []
     for o in range(m):
         g = np.flatnonzero(pool.source != o)
         mask = np.ones(m, dtype=bool)
         mask[o] = False
-        meas = transfer_measures(
-            TransferOutcomes(pool.outcomes.attempted[g], pool.outcomes.collision[g],
-                             pool.outcomes.force_closure[g], pool.outcomes.epsilon[g]), mask)
-        T = transferability(meas.q, w) if len(g) else np.zeros(0)
-        order = np.lexsort((g, -T))  # T descending, then pool index
-        phys = None if pool.physics is None else pool.physics[g[order], o]
-        out.append(Fold(o, g[order], T[order], pool.outcomes.success[g[order], o], phys))
+        meas = transfer_measures(pool.outcomes.rows(g), mask)
+        keep = on_its_part(meas) if len(g) else np.zeros(0, dtype=bool)
+        T = transferability(meas.q, w)[keep] if len(g) else np.zeros(0)
+        kept = g[keep]
+        order = np.lexsort((kept, -T))  # T descending, then pool index
+        sel = kept[order]
+        touch = np.where(pool.outcomes.contacts[sel, o] > 0, pool.outcomes.part_touch[sel, o],
+                         np.nan)
+        phys = None if pool.physics is None else pool.physics[sel, o]
+        out.append(Fold(o, sel, T[order], pool.outcomes.success[sel, o], touch,
+                        int(len(g) - len(kept)), phys))
     return out
 
 
@@ -230,18 +247,24 @@ def optimise_part_unit(instances: Sequence[PartInstance], hand: HandDescriptor |
         seed: seed of the objective's instance choice.
         settings: evaluation settings.
 
+    The optimised pose replaces the planned one only if it stays on the part
+    over the objective's instances (:func:`planner.templates.on_its_part`), as
+    in a template build.
+
     Returns:
-        JSON-able ``{"success": [[bool per top template] per fold], "T_initial": ...,
-        "T_optimised": ..., "offsets": ..., "runs": distinct Subplex runs, "transfers": n}``.
+        JSON-able ``{"success": [[bool per top template] per fold], "part_touch":
+        [[share, None without contacts] per fold], "T_initial": ..., "T_optimised": ...,
+        "offsets": ..., "runs": distinct Subplex runs, "transfers": n}``.
     """
     hand = get_hand(hand) if isinstance(hand, str) else hand
     m = len(instances)
     w = np.asarray(w, dtype=np.float64)
     ev = TransferEvaluator(instances, hand, sims=sims)
     runs: dict[tuple[int, tuple[int, ...]], object] = {}
-    res = {"success": [], "T_initial": [], "T_optimised": [], "offsets": [], "physics": []}
+    res = {"success": [], "part_touch": [], "T_initial": [], "T_optimised": [], "offsets": [],
+           "physics": []}
     for o, top in enumerate(tops):
-        succ, t0, t1, off, phys = [], [], [], [], []
+        succ, touch, t0, t1, off, phys = [], [], [], [], [], []
         for g in top:
             g = int(g)
             S = tuple(_objective_instances(g, int(pool_source[g]), o, m,
@@ -250,15 +273,20 @@ def optimise_part_unit(instances: Sequence[PartInstance], hand: HandDescriptor |
             if r is None:
                 r = optimise_candidate(ev, pool_T[g], S, w, settings=settings.optimiser)
                 runs[(g, S)] = r
-            meas = ev.measures(r.T_part_tcp, [o])
+            pose, value = r.T_part_tcp, r.value
+            if not on_its_part(ev.measures(pose, S))[0]:
+                pose, value = np.asarray(pool_T[g], dtype=np.float64), r.value_initial
+            on_o = ev.outcomes(pose, [o])
+            meas = transfer_measures(on_o)
             succ.append(bool(meas.sc[0] > 0.5))
+            touch.append(float(on_o.part_touch[0, o]) if on_o.contacts[0, o] > 0 else None)
             if settings.physics:
-                phys.append(bool(meas.q0[0] < 0.5)
-                            and physics_check(instances[o], hand, r.T_part_tcp))
+                phys.append(bool(meas.q0[0] < 0.5) and physics_check(instances[o], hand, pose))
             t0.append(r.value_initial)
-            t1.append(r.value)
-            off.append((r.T_part_tcp[:3, 3] - pool_T[g][:3, 3]).tolist())
+            t1.append(value)
+            off.append((pose[:3, 3] - pool_T[g][:3, 3]).tolist())
         res["success"].append(succ)
+        res["part_touch"].append(touch)
         res["T_initial"].append(t0)
         res["T_optimised"].append(t1)
         res["offsets"].append(off)
@@ -431,6 +459,8 @@ class PartEvaluation:
     folds: list[Fold]
     optimised_success: list[list[bool]]
     optimised_physics: list[list[bool]] | None = None
+    optimised_part_touch: list[list[float | None]] | None = None
+    """Per fold, the part touch of each optimised top template on ``o`` (None: no contact)."""
 
 
 def _spearman(T: np.ndarray, s: np.ndarray) -> float | None:
@@ -448,6 +478,25 @@ def _curve(fs: Sequence[Fold], percentages: Sequence[int]) -> list[float | None]
                  for f in fs if len(f.success)]
         out.append(float(np.mean(rates)) if rates else None)
     return out
+
+
+def _mean_touch(values: Sequence[np.ndarray]) -> float | None:
+    """Mean over folds of the mean part touch of transfers with contacts (None if none)."""
+    per_fold = [float(np.nanmean(v)) for v in values if np.isfinite(v).any()]
+    return float(np.mean(per_fold)) if per_fold else None
+
+
+def _touch_figures(parts: Sequence[PartEvaluation], fs: Sequence[Fold],
+                   settings: EvalSettings) -> dict:
+    """Part touch on the left-out objects: all kept templates, top 5 %, top 5 % optimised."""
+    k = settings.top_fraction
+    opt = [np.array([np.nan if x is None else x for x in t], dtype=np.float64)
+           for p in parts for t in (p.optimised_part_touch or []) if len(t)]
+    return {"part_touch": _mean_touch([f.part_touch for f in fs]),
+            "part_touch_top5": _mean_touch([f.part_touch[: n_top(len(f.part_touch), k)]
+                                            for f in fs]),
+            "part_touch_top5_optimised": _mean_touch(opt),
+            "rejected_off_part": float(np.mean([f.rejected for p in parts for f in p.folds]))}
 
 
 def _group(parts: Sequence[PartEvaluation], settings: EvalSettings) -> dict:
@@ -479,6 +528,7 @@ def _group(parts: Sequence[PartEvaluation], settings: EvalSettings) -> dict:
         "curve": _curve(fs, settings.percentages),
         "spearman_T_success": _spearman(T, s),
         "pairs": int(len(s)),
+        **_touch_figures(parts, fs, settings),
         **physics,
     }
 
@@ -487,8 +537,12 @@ def summarise(parts: Sequence[PartEvaluation], settings: EvalSettings = EvalSett
     """Fig. 6 / Fig. 7 numbers per part, per category and over the whole data set.
 
     Rates are means over folds of the per-fold success rate on the left-out
-    object. Returns a JSON-able dict with ``parts`` (list), ``categories`` and
-    ``overall`` (each as produced for a group of parts) and ``percentages``.
+    object; ``part_touch`` (and ``_top5``, ``_top5_optimised``) likewise of the
+    per-fold mean part touch on it, over the transfers that touch it;
+    ``rejected_off_part`` is the mean number of pool grasps a fold rejected
+    for lying mostly off the part. Returns a JSON-able dict with ``parts``
+    (list), ``categories`` and ``overall`` (each as produced for a group of
+    parts) and ``percentages``.
     """
     out = {"percentages": list(settings.percentages), "parts": [], "categories": {}}
     for p in parts:

@@ -20,9 +20,12 @@ extensions. For every candidate:
    within :attr:`PlannerTolerances.contact_window` of the object
    (:meth:`planner.sim.GraspSim.surface_contacts`); a pad on a face gives
    several points.
-6. Reject if the hand penetrates the object, fewer than two fingers touch, or
-   the contacts are not in force closure (:func:`planner.quality.grasp_quality`).
-   Parts marked grasp-prohibited are refused outright.
+6. Reject if the hand penetrates the object, fewer than two fingers touch,
+   the contacts are not in force closure (:func:`planner.quality.grasp_quality`),
+   or they lie mostly on another part than the one planned for
+   (:func:`planner.contacts.touches_part`: a candidate drawn on a mug's body
+   next to its handle may close on the handle, and is no body grasp). Parts
+   marked grasp-prohibited are refused outright.
 
 Query economy: motion is by *conservative advancement*. One closest-point query
 gives every link's clearance ``d``; translating the hand by less than ``d`` cannot
@@ -58,7 +61,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.contacts import Contacts
+from planner.contacts import Contacts, part_touch, touches_part
 from planner.hands import HandDescriptor, get_hand
 from planner.quality import DEFAULT_EDGES, DEFAULT_MU, GraspQuality, grasp_quality
 from planner.sim import GraspSim, farthest_points, invert
@@ -68,7 +71,8 @@ log = logging.getLogger(__name__)
 PCA_SIGNIFICANCE = 2.0 / 3.0
 """The first principal axis is significant if ``lambda_1 > PCA_SIGNIFICANCE * sum(lambda)``."""
 
-REJECTIONS = ("start_collision", "penetration", "fewer_than_two_fingers", "not_force_closure")
+REJECTIONS = ("start_collision", "penetration", "fewer_than_two_fingers", "not_force_closure",
+              "off_part")
 """Reasons a candidate does not become a grasp, as counted in :class:`PlanStats`."""
 
 
@@ -591,6 +595,7 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, part_faces: np.ndarray,
     if n_grasps < 0:
         raise ValueError("n_grasps must be >= 0")
     idx = _part_face_index(f, part_faces)
+    on_part_faces = idx  # every face of the part, degenerate ones too, for the part touch
     area, normals = _triangle_areas_normals(v, f[idx])
     ok = area > 0
     idx, area, normals = idx[ok], area[ok], normals[ok]
@@ -634,6 +639,8 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, part_faces: np.ndarray,
                     rejections["fewer_than_two_fingers"] += 1
                 elif not quality.force_closure or quality.epsilon <= min_epsilon:
                     rejections["not_force_closure"] += 1
+                elif not touches_part(part_touch(contacts.points, sim.mesh, on_part_faces)):
+                    rejections["off_part"] += 1
                 else:
                     grasps.append(Grasp(
                         T_part_tcp=T_part_obj @ T_obj_tcp, T_obj_tcp=T_obj_tcp, joints=joints,

@@ -94,6 +94,10 @@ def write_report(summary: dict, folder: str | Path, *, title: str = "PartGrasp e
                 _pct(p.get("success_top5_optimised")),
                 "n/a" if p.get("spearman_T_success") is None
                 else f"{p['spearman_T_success']:.3f}",
+                _pct(p.get("part_touch")), _pct(p.get("part_touch_top5")),
+                _pct(p.get("part_touch_top5_optimised")),
+                "n/a" if p.get("rejected_off_part") is None
+                else f"{p['rejected_off_part']:.1f}",
                 _pct(p.get("physics_all")), _pct(p.get("physics_top5")),
                 _pct(p.get("physics_top5_optimised")))) + "</tr>")
     curve = summary["overall"].get("curve") or []
@@ -112,6 +116,8 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 8px;te
 <img src="{FIG6}" alt="Fig. 6">
 <table><tr><th>category</th><th>part</th><th>instances</th><th>templates / fold</th>
 <th>all</th><th>top 5 %</th><th>top 5 % optimised</th><th>Spearman(T, success)</th>
+<th>part touch: all</th><th>part touch: top 5 %</th><th>part touch: top 5 % opt.</th>
+<th>rejected off the part / fold</th>
 <th>physics: all</th><th>physics: top 5 %</th><th>physics: top 5 % opt.</th></tr>
 {''.join(rows)}</table>
 <h2>Fig. 7: success of the top p % by T (whole data set)</h2>

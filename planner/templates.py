@@ -7,11 +7,15 @@ For one part of a category with instances ``s_0 .. s_{m-1}``:
 2. the grasp's ``T_part_tcp`` is transferred to the other ``m - 1`` instances
    (:mod:`planner.transfer`), giving ``sc, q0, q1, q2`` and
    ``T = w . (q0, q1, q2)`` (:mod:`planner.transferability`);
-3. optionally NLopt's Subplex (``LN_SBPLX``) moves the translation of
+3. a candidate whose transfers touch mostly another part than the one it is
+   for (:func:`on_its_part`: mean part touch below
+   :data:`planner.contacts.MIN_PART_TOUCH`) is rejected: a mug body grasp that
+   closes on the handle of the other mugs is no body template;
+4. optionally NLopt's Subplex (``LN_SBPLX``) moves the translation of
    ``T_part_tcp`` within ``+-OPT.bound`` metres per axis (part frame) to
    maximise T over the same instances; the rotation is kept. Both transforms
-   are kept; the optimised one is used only if its T is higher, so the
-   optimisation never lowers T.
+   are kept; the optimised one is used only if its T is higher and it stays on
+   the part, so the optimisation never lowers T nor moves a grasp off its part.
 
 The functions are split in units (:func:`plan_candidate`, :func:`score_candidate`,
 :func:`optimise_candidate`) so that jobs can run and checkpoint them one by one;
@@ -26,11 +30,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.contacts import touches_part
 from planner.hands import HandDescriptor, get_hand
 from planner.transfer import (
     PartInstance,
     SimCache,
     TransferMeasures,
+    TransferOutcomes,
     transfer_measures,
     transfer_outcomes,
 )
@@ -68,6 +74,8 @@ class Template:
         transferability: T of ``T_part_tcp``.
         transferability_initial: T of ``T_part_tcp_initial``.
         sc, q0, q1, q2: measures of ``T_part_tcp``.
+        part_touch: mean share of the contacts of ``T_part_tcp``'s transfers that
+            lie on the target instances' part (:mod:`planner.transfer`).
         optimised: whether the optimisation ran (``T_part_tcp`` is then its best
             pose, which is the planned one when nothing raised T).
         seed, candidate: reproduce the candidate (``default_rng([seed, candidate])``).
@@ -88,6 +96,7 @@ class Template:
     q0: float
     q1: float
     q2: float
+    part_touch: float
     optimised: bool
     seed: int
     candidate: int
@@ -146,11 +155,15 @@ class TransferEvaluator:
         self.instances = list(instances)
         self.hand = hand
         self.sims = sims if sims is not None else SimCache()
-        self._cache: dict[tuple[int, bytes], tuple[bool, bool, float]] = {}
+        self._cache: dict[tuple[int, bytes], tuple[bool, bool, float, float, int]] = {}
         self.transfers = 0
 
     def measures(self, T_part_tcp: np.ndarray, targets: Sequence[int]) -> TransferMeasures:
         """(1,)-sized :class:`TransferMeasures` of one pose (4, 4) over ``targets``."""
+        return transfer_measures(self.outcomes(T_part_tcp, targets))
+
+    def outcomes(self, T_part_tcp: np.ndarray, targets: Sequence[int]) -> TransferOutcomes:
+        """(1, K) :class:`TransferOutcomes` of one pose (4, 4), attempted on ``targets`` only."""
         T = np.ascontiguousarray(T_part_tcp, dtype=np.float64)
         key = T.tobytes()
         targets = [int(k) for k in targets]
@@ -163,18 +176,20 @@ class TransferEvaluator:
             for k in todo:
                 self._cache[(k, key)] = (bool(out.collision[0, k]),
                                          bool(out.force_closure[0, k]),
-                                         float(out.epsilon[0, k]))
-        from planner.transfer import TransferOutcomes
-
+                                         float(out.epsilon[0, k]), float(out.part_touch[0, k]),
+                                         int(out.contacts[0, k]))
         K = len(self.instances)
         att = np.zeros((1, K), dtype=bool)
         col = np.zeros((1, K), dtype=bool)
         fc = np.zeros((1, K), dtype=bool)
         eps = np.zeros((1, K))
+        touch = np.zeros((1, K))
+        n_contacts = np.zeros((1, K), dtype=np.int64)
         for k in targets:
             att[0, k] = True
-            col[0, k], fc[0, k], eps[0, k] = self._cache[(k, key)]
-        return transfer_measures(TransferOutcomes(att, col, fc, eps))
+            col[0, k], fc[0, k], eps[0, k], touch[0, k], n_contacts[0, k] = \
+                self._cache[(k, key)]
+        return TransferOutcomes(att, col, fc, eps, touch, n_contacts)
 
     def close(self) -> None:
         self.sims.close()
@@ -239,6 +254,15 @@ def optimise_translation(objective: Callable[[np.ndarray], float], T_part_tcp: n
     return OptimisationResult(with_offset(T0, best["x"]), float(best["v"]), v0, count[0] + 1)
 
 
+def on_its_part(measures: TransferMeasures) -> np.ndarray:
+    """(G,) bool: the grasps' transfers touch mostly the part they are for.
+
+    The build-time rule of step 3: a candidate for which this is False is
+    rejected (its mean part touch is below :data:`planner.contacts.MIN_PART_TOUCH`).
+    """
+    return np.atleast_1d(touches_part(measures.part_touch))
+
+
 def score_candidate(evaluator: TransferEvaluator, T_part_tcp: np.ndarray, targets: Sequence[int],
                     w: np.ndarray) -> tuple[TransferMeasures, float]:
     """Measures and T of one pose over ``targets`` (step 2)."""
@@ -264,8 +288,8 @@ def make_template(*, category: str, part: str, functional_label: str, tasks: Seq
                     np.asarray(T_final, dtype=np.float64), np.asarray(T_initial, np.float64),
                     float(value_final), float(value_initial), float(m_final.sc[0]),
                     float(m_final.q0[0]), float(m_final.q1[0]), float(m_final.q2[0]),
-                    bool(optimised), int(seed), int(cand.candidate), source_name,
-                    int(m_final.n[0]))
+                    float(m_final.part_touch[0]), bool(optimised), int(seed),
+                    int(cand.candidate), source_name, int(m_final.n[0]))
 
 
 def build_part_templates(instances: Sequence[PartInstance], hand: HandDescriptor | str,
@@ -281,7 +305,8 @@ def build_part_templates(instances: Sequence[PartInstance], hand: HandDescriptor
         hand: the hand.
         w: (3,) weights of T.
         category, part, functional_label, tasks: meta information stored with them.
-        n_templates: templates wanted; candidates whose planning fails are skipped.
+        n_templates: templates wanted; candidates whose planning fails or whose
+            transfers lie mostly off the part (:func:`on_its_part`) are skipped.
         seed: run seed.
         optimize: run Subplex on each.
         settings: optimiser settings.
@@ -306,13 +331,18 @@ def build_part_templates(instances: Sequence[PartInstance], hand: HandDescriptor
                 continue
             targets = [k for k in range(len(instances)) if k != cand.source]
             m0, v0 = score_candidate(ev, cand.T_part_tcp, targets, w)
+            if not on_its_part(m0)[0]:
+                log.info("candidate %d of %s/%s rejected: part touch %.2f", cand.candidate,
+                         category, part, m0.part_touch[0])
+                continue
             T1, m1, v1, opt = cand.T_part_tcp, m0, v0, False
             if optimize:
                 r = optimise_candidate(ev, cand.T_part_tcp, targets, w, settings=settings)
                 opt = True
                 if r.value > v0:
-                    T1, v1 = r.T_part_tcp, r.value
-                    m1 = ev.measures(T1, targets)
+                    m_opt = ev.measures(r.T_part_tcp, targets)
+                    if on_its_part(m_opt)[0]:
+                        T1, v1, m1 = r.T_part_tcp, r.value, m_opt
             out.append(make_template(
                 category=category, part=part, functional_label=functional_label, tasks=tasks,
                 hand=hand.name, cand=cand, source_name=instances[cand.source].name,

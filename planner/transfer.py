@@ -15,11 +15,19 @@ Outcome of one transfer:
   force-closure rate ``q2`` and the collision rate ``q0`` are two different
   measures (were force closure zeroed on collision, ``sc`` would equal ``q2``
   and the weight fit of :mod:`planner.transferability` would be degenerate);
-- ``success``: no collision *and* force closure (the paper's definition).
+- ``part_touch``: the share of the closed hand's contacts that lie on the
+  target instance's part faces (:func:`planner.contacts.part_touch`), and
+  ``contacts``, how many contacts there are;
+- ``success``: no collision *and* force closure (the paper's definition) *and*
+  on the part (:func:`planner.contacts.touches_part`): a body grasp of a mug
+  that closes on the handle is no body grasp, whatever its force closure.
 
 Per grasp over the instances it was transferred to (``n`` of them, the paper's
 ``m - 1``): ``sc`` success rate, ``q0`` collision rate, ``q1`` mean epsilon
-(0 for a transfer without force closure), ``q2`` force-closure rate.
+(0 for a transfer without force closure), ``q2`` force-closure rate, and
+``part_touch`` the mean part-touch share of the transfers that touch the
+instance at all (a hand that closes on air touches no part, neither its own
+nor another; it fails for want of force closure).
 
 Frames follow ``T_to_from`` (``p_to = T_to_from @ p_from``); metres.
 """
@@ -33,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.contacts import part_touch, touches_part
 from planner.grasp_planner import TOL as PLANNER_TOL
 from planner.grasp_planner import close_fingers, execute_grasp_at, part_frame
 from planner.hands import HandDescriptor
@@ -91,11 +100,15 @@ class TransferResult:
     collision: bool
     force_closure: bool
     epsilon: float
+    part_touch: float
+    """Share of the closed hand's contacts on the target's part (0.0 without contacts)."""
+    contacts: int
+    """Contacts of the closed hand."""
 
     @property
     def success(self) -> bool:
-        """Collision-free and force closure."""
-        return (not self.collision) and self.force_closure
+        """Collision-free, force closure and on the target's part."""
+        return (not self.collision) and self.force_closure and touches_part(self.part_touch)
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,29 +121,56 @@ class TransferOutcomes:
         collision: (G, K) bool.
         force_closure: (G, K) bool.
         epsilon: (G, K) float64, 0 where not force closure or not attempted.
+        part_touch: (G, K) float64, share of the closed hand's contacts on the
+            target's part (0 where no contact or not attempted).
+        contacts: (G, K) int64, contacts of the closed hand (0 where not attempted).
     """
 
     attempted: np.ndarray
     collision: np.ndarray
     force_closure: np.ndarray
     epsilon: np.ndarray
+    part_touch: np.ndarray
+    contacts: np.ndarray
+
+    @property
+    def on_part(self) -> np.ndarray:
+        """(G, K) bool: the closed hand touches mostly the target's part."""
+        return touches_part(self.part_touch)
 
     @property
     def success(self) -> np.ndarray:
-        """(G, K) bool: attempted, collision-free and force closure."""
-        return self.attempted & ~self.collision & self.force_closure
+        """(G, K) bool: attempted, collision-free, force closure and on the part."""
+        return self.attempted & ~self.collision & self.force_closure & self.on_part
+
+    def rows(self, g: np.ndarray) -> TransferOutcomes:
+        """The outcomes of grasps ``g`` ((n,) int indices or (G,) bool mask)."""
+        return TransferOutcomes(self.attempted[g], self.collision[g], self.force_closure[g],
+                                self.epsilon[g], self.part_touch[g], self.contacts[g])
 
     def to_json_dict(self) -> dict:
         """JSON-able lists (exact float round trip)."""
         return {"attempted": self.attempted.tolist(), "collision": self.collision.tolist(),
-                "force_closure": self.force_closure.tolist(), "epsilon": self.epsilon.tolist()}
+                "force_closure": self.force_closure.tolist(), "epsilon": self.epsilon.tolist(),
+                "part_touch": self.part_touch.tolist(), "contacts": self.contacts.tolist()}
 
     @classmethod
     def from_json_dict(cls, d: dict) -> TransferOutcomes:
-        return cls(np.asarray(d["attempted"], dtype=bool).reshape(len(d["attempted"]), -1),
-                   np.asarray(d["collision"], dtype=bool).reshape(len(d["collision"]), -1),
-                   np.asarray(d["force_closure"], dtype=bool).reshape(len(d["attempted"]), -1),
-                   np.asarray(d["epsilon"], dtype=np.float64).reshape(len(d["attempted"]), -1))
+        """Inverse of :meth:`to_json_dict`.
+
+        Outcomes recorded before the part touch was (checkpoints of older jobs)
+        lack ``part_touch`` and ``contacts``: they are read as on the part with
+        one contact, which is what their success then assumed.
+        """
+        def arr(key: str, dtype: type) -> np.ndarray:
+            return np.asarray(d[key], dtype=dtype).reshape(len(d["attempted"]), -1)
+
+        att = arr("attempted", bool)
+        legacy = "part_touch" not in d
+        return cls(att, arr("collision", bool), arr("force_closure", bool),
+                   arr("epsilon", np.float64),
+                   np.ones(att.shape) if legacy else arr("part_touch", np.float64),
+                   att.astype(np.int64) if legacy else arr("contacts", np.int64))
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,6 +183,8 @@ class TransferMeasures:
         q0: (G,) float64, collision rate.
         q1: (G,) float64, mean epsilon (0 for transfers without force closure).
         q2: (G,) float64, force-closure rate.
+        part_touch: (G,) float64, mean part-touch share over the counted
+            transfers with contacts (0 when none has any).
     """
 
     n: np.ndarray
@@ -150,6 +192,7 @@ class TransferMeasures:
     q0: np.ndarray
     q1: np.ndarray
     q2: np.ndarray
+    part_touch: np.ndarray
 
     @property
     def q(self) -> np.ndarray:
@@ -159,7 +202,7 @@ class TransferMeasures:
 
 def transfer_measures(outcomes: TransferOutcomes,
                       mask: np.ndarray | None = None) -> TransferMeasures:
-    """sc, q0, q1, q2 of every grasp over its attempted instances (and ``mask``).
+    """sc, q0, q1, q2 and part touch of every grasp over its attempted instances (and ``mask``).
 
     Args:
         outcomes: (G, K) outcomes.
@@ -179,8 +222,11 @@ def transfer_measures(outcomes: TransferOutcomes,
         return (a & use).sum(axis=1) / d
 
     q1 = np.where(use & outcomes.force_closure, outcomes.epsilon, 0.0).sum(axis=1) / d
+    touched = use & (outcomes.contacts > 0)
+    touch = (np.where(touched, outcomes.part_touch, 0.0).sum(axis=1)
+             / np.maximum(touched.sum(axis=1), 1))
     return TransferMeasures(n.astype(np.int64), rate(outcomes.success), rate(outcomes.collision),
-                            q1, rate(outcomes.force_closure))
+                            q1, rate(outcomes.force_closure), touch)
 
 
 class SimCache:
@@ -219,8 +265,9 @@ class SimCache:
         self.close()
 
 
-def _quality_ignoring_collision(sim: GraspSim, mu: float, edges: int) -> tuple[bool, float]:
-    """Force closure and epsilon of the closed hand's contacts, whatever its overlap.
+def _quality_ignoring_collision(sim: GraspSim, mu: float,
+                                edges: int) -> tuple[bool, float, np.ndarray]:
+    """Force closure, epsilon and (N, 3) contact points of the closed hand, whatever its overlap.
 
     Contacts as the planner finds them: the surface samples of links within the
     contact window, at most ``max_contacts_per_finger`` per finger (farthest points).
@@ -232,18 +279,18 @@ def _quality_ignoring_collision(sim: GraspSim, mu: float, edges: int) -> tuple[b
     groups = [np.isin(c.link, lk) for lk in sim.finger_links()]
     fingers = sum(1 for g in groups if g.any())
     if fingers < 2:
-        return False, 0.0
+        return False, 0.0, c.points
     keep = np.concatenate([np.flatnonzero(g)[farthest_points(c.points[g],
                                                              tol.max_contacts_per_finger)]
                            for g in groups if g.any()])
     centre, radius = sim.centre_radius
     q = grasp_quality(c.points[keep], c.normals[keep], center=centre, radius=radius, mu=mu,
                       edges=edges)
-    return bool(q.force_closure), float(q.epsilon) if q.force_closure else 0.0
+    return bool(q.force_closure), float(q.epsilon) if q.force_closure else 0.0, c.points[keep]
 
 
 def transfer_grasp(sim: GraspSim, hand: HandDescriptor, T_obj_part: np.ndarray,
-                   T_part_tcp: np.ndarray, *, mu: float = DEFAULT_MU,
+                   T_part_tcp: np.ndarray, *, part_faces: np.ndarray, mu: float = DEFAULT_MU,
                    edges: int = DEFAULT_EDGES) -> TransferResult:
     """Apply one grasp to one instance: place the open hand, close it, evaluate.
 
@@ -252,6 +299,7 @@ def transfer_grasp(sim: GraspSim, hand: HandDescriptor, T_obj_part: np.ndarray,
         hand: the hand.
         T_obj_part: (4, 4) part frame of the target instance, object frame.
         T_part_tcp: (4, 4) the grasp's TCP in the part frame.
+        part_faces: (F,) bool mask or (K,) int indices of the target's part faces.
         mu, edges: friction model of the quality measure.
 
     Returns:
@@ -261,13 +309,15 @@ def transfer_grasp(sim: GraspSim, hand: HandDescriptor, T_obj_part: np.ndarray,
     out = execute_grasp_at(sim, hand, T_obj_tcp, mu=mu, edges=edges)
     if not out.collision:
         fc = bool(out.quality.force_closure and out.fingers >= 2)
-        return TransferResult(False, fc, float(out.quality.epsilon) if fc else 0.0)
+        points = out.contacts.points
+        return TransferResult(False, fc, float(out.quality.epsilon) if fc else 0.0,
+                              part_touch(points, sim.mesh, part_faces), len(points))
     # Colliding pose: close anyway and score the contacts (Simox does the same), so that
     # q2 measures force closure independently of q0.
     sim.set_hand(T_obj_tcp, hand.preshape)
     close_fingers(sim)
-    fc, eps = _quality_ignoring_collision(sim, mu, edges)
-    return TransferResult(True, fc, eps)
+    fc, eps, points = _quality_ignoring_collision(sim, mu, edges)
+    return TransferResult(True, fc, eps, part_touch(points, sim.mesh, part_faces), len(points))
 
 
 def transfer_outcomes(T_part_tcp: np.ndarray, instances: Sequence[PartInstance],
@@ -298,6 +348,8 @@ def transfer_outcomes(T_part_tcp: np.ndarray, instances: Sequence[PartInstance],
     col = np.zeros((G, K), dtype=bool)
     fc = np.zeros((G, K), dtype=bool)
     eps = np.zeros((G, K))
+    touch = np.zeros((G, K))
+    n_contacts = np.zeros((G, K), dtype=np.int64)
     own = sims is None
     cache = SimCache() if own else sims
     try:
@@ -307,9 +359,11 @@ def transfer_outcomes(T_part_tcp: np.ndarray, instances: Sequence[PartInstance],
                 continue
             sim = cache.get(inst, hand)
             for g in rows:
-                r = transfer_grasp(sim, hand, inst.T_obj_part, T[g], mu=mu, edges=edges)
+                r = transfer_grasp(sim, hand, inst.T_obj_part, T[g], part_faces=inst.part_faces,
+                                   mu=mu, edges=edges)
                 col[g, k], fc[g, k], eps[g, k] = r.collision, r.force_closure, r.epsilon
+                touch[g, k], n_contacts[g, k] = r.part_touch, r.contacts
     finally:
         if own:
             cache.close()
-    return TransferOutcomes(att, col, fc, eps)
+    return TransferOutcomes(att, col, fc, eps, touch, n_contacts)

@@ -30,6 +30,10 @@ import numpy as np
 
 from db import NotFound, Store
 from planner import categories
+from planner.contacts import touches_part
+from planner.templates import on_its_part
+from planner.transfer import TransferOutcomes, make_instance, transfer_measures, transfer_outcomes
+from planner.transferability import fit_weights, transferability
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +51,6 @@ def load_instances(store: Store, category: str, *, labels: str = "ground-truth",
     Parts with fewer than ``min_instances`` instances are left out.
     """
     from planner.sdf import compute_sdf
-    from planner.transfer import make_instance
     from server import pipeline
 
     if labels not in LABELS:
@@ -219,7 +222,6 @@ def _checked(kind: str, params: Any, defaults: dict, checks: dict[str, Check]) -
 def candidate_unit(instances, hand, *, seed: int, candidate: int, sims=None) -> dict:
     """Plan one template candidate and transfer it to every other instance."""
     from planner.templates import plan_candidate
-    from planner.transfer import transfer_outcomes
 
     c = plan_candidate(instances, hand, seed=seed, candidate=candidate)
     if c.T_part_tcp is None:
@@ -241,7 +243,7 @@ def optimise_unit(instances, hand, *, T_part_tcp, targets, w, maxeval: int, boun
     m = ev.measures(r.T_part_tcp, targets)
     return {"T": r.T_part_tcp.tolist(), "value": r.value, "value_initial": r.value_initial,
             "evaluations": r.evaluations, "sc": float(m.sc[0]), "q0": float(m.q0[0]),
-            "q1": float(m.q1[0]), "q2": float(m.q2[0])}
+            "q1": float(m.q1[0]), "q2": float(m.q2[0]), "part_touch": float(m.part_touch[0])}
 
 
 def _pool_unit(instances, source, hand, *, seed, settings, sims=None):
@@ -259,14 +261,11 @@ def _optimise_part_unit(instances, hand, pool_T, pool_source, tops, w, *, seed, 
 
 
 def _measures(unit: dict):
-    from planner.transfer import TransferOutcomes, transfer_measures
-
+    """The transfer measures of a candidate or pool unit's outcomes."""
     return transfer_measures(TransferOutcomes.from_json_dict(unit["outcomes"]))
 
 
 def _fit_record(q: np.ndarray, sc: np.ndarray) -> dict:
-    from planner.transferability import fit_weights
-
     fit = fit_weights(q, sc)
     return {"w": list(fit.w), "fit": fit.to_json_dict(), "source": "fitted"}
 
@@ -291,7 +290,10 @@ class TemplatesBuild(_Kind):
     Params: ``category``, ``hand`` (panda), ``per_part`` (10), ``optimize`` (False),
     ``seed`` (0), ``labels`` (ground-truth), ``maxeval`` (24), ``bound`` (0.01 m).
     Weights: the latest stored set for the category; without one they are fitted
-    on the candidates' own transfers (at least 6 needed).
+    on the candidates' own transfers (at least 6 needed). Candidates whose
+    transfers touch mostly another part (:func:`planner.templates.on_its_part`)
+    are neither optimised nor stored;
+    an optimised pose that leaves the part is not used.
     """
 
     phases = ("plan", "weights", "optimise")
@@ -321,12 +323,16 @@ class TemplatesBuild(_Kind):
             return len(self.parts) * int(self.p["per_part"])
         return 0
 
-    def _cands(self, done: dict):
+    def _cands(self, done: dict, *, on_part_only: bool = True):
+        """``(part, instances, candidate, unit)`` of the planned candidates (kept ones only)."""
         for part, inst in self.parts.items():
             for c in range(int(self.p["per_part"])):
                 u = done.get(f"cand/{part}/{c}")
-                if u is not None and u["T"] is not None:
-                    yield part, inst, c, u
+                if u is None or u["T"] is None:
+                    continue
+                if on_part_only and not on_its_part(_measures(u))[0]:
+                    continue
+                yield part, inst, c, u
 
     def units(self, phase: str, done: dict) -> list:
         seed = int(self.p["seed"])
@@ -350,7 +356,7 @@ class TemplatesBuild(_Kind):
     def _weights(self, done: dict) -> dict:
         if self.stored is not None:
             return {"w": self.stored.w.tolist(), "source": "stored", "id": self.stored.id}
-        ms = [_measures(u) for *_, u in self._cands(done)]
+        ms = [_measures(u) for *_, u in self._cands(done, on_part_only=False)]
         if len(ms) < 6:
             raise ValueError("no transferability weights stored and too few candidates to fit "
                              "them: run `partgrasp weights fit` first")
@@ -359,7 +365,6 @@ class TemplatesBuild(_Kind):
         return _fit_record(q, sc)
 
     def finish(self, store: Store, done: dict) -> dict:
-        from planner.transferability import transferability
 
         cat = categories.get(self.p["category"])
         w = np.asarray(done["weights"]["w"])
@@ -370,15 +375,18 @@ class TemplatesBuild(_Kind):
             row = dict(category=cat.name, part_name=part, hand=self.hand.name,
                        T_part_tcp=np.asarray(u["T"]), T_part_tcp_initial=np.asarray(u["T"]),
                        transferability=v0, q0=float(m0.q0[0]), q1=float(m0.q1[0]),
-                       q2=float(m0.q2[0]), sc=float(m0.sc[0]), optimised=False,
+                       q2=float(m0.q2[0]), sc=float(m0.sc[0]),
+                       part_touch=float(m0.part_touch[0]), optimised=False,
                        seed=int(self.p["seed"]), functional_label=cat.part(part).functional_label,
                        tasks=list(cat.part(part).tasks))
             o = done.get(f"opt/{part}/{c}")
             if o is not None:
                 row["optimised"] = True
-                if o["value"] > v0:
+                # An optimised pose that left the part is not used (older units lack the touch).
+                if o["value"] > v0 and touches_part(o.get("part_touch", 1.0)):
                     row.update(T_part_tcp=np.asarray(o["T"]), transferability=o["value"],
-                               q0=o["q0"], q1=o["q1"], q2=o["q2"], sc=o["sc"])
+                               q0=o["q0"], q1=o["q1"], q2=o["q2"], sc=o["sc"],
+                               part_touch=o.get("part_touch"))
             rows.append(row)
         if done["weights"]["source"] == "fitted":
             fit = done["weights"]["fit"]
@@ -390,9 +398,13 @@ class TemplatesBuild(_Kind):
             store.delete_templates(category=cat.name, hand=self.hand.name, part=part)
         ids = store.add_templates(rows)
         per_part = {part: sum(1 for r in rows if r["part_name"] == part) for part in self.parts}
+        planned = {part: sum(1 for p, *_ in self._cands(done, on_part_only=False) if p == part)
+                   for part in self.parts}
         best = {part: max((r["transferability"] for r in rows if r["part_name"] == part),
                           default=None) for part in self.parts}
         return {"templates": len(ids), "per_part": per_part, "best_T": best,
+                "rejected_off_part": {part: planned[part] - per_part[part]
+                                      for part in self.parts},
                 "weights": done["weights"]["w"], "optimised": bool(self.p["optimize"]),
                 "instances": {part: len(v) for part, v in self.parts.items()}}
 
@@ -563,7 +575,8 @@ class Evaluate(_PoolKind):
             fs = folds(self.pool(done, cat, part), len(inst), w)
             unit = done[f"opt/{cat}/{part}"]
             parts.append(PartEvaluation(cat, part, len(inst), fs, unit["success"],
-                                        unit.get("physics") if self.settings.physics else None))
+                                        unit.get("physics") if self.settings.physics else None,
+                                        unit.get("part_touch")))
         s = summarise(parts, self.settings)
         s["weights"] = done["weights"]
         s["settings"] = self.settings.to_json_dict()

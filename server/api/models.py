@@ -311,6 +311,9 @@ class TemplateOut(BaseModel):
     q1_mean_epsilon: float
     q2_force_closure_rate: float
     sc_success_rate: float
+    part_touch: float | None = Field(
+        description="mean share of its transfers' contacts on the target instances' part "
+                    "(null: built before it was measured)")
     optimised: bool
     pose_in_part: Pose
     source_grasp_id: int | None
@@ -338,7 +341,7 @@ def template_page_json(rows, *, limit: int, offset: int, next_offset: int | None
                 "functional_label": r.functional_label, "tasks": list(r.tasks), "hand": r.hand,
                 "transferability": r.transferability, "q0_collision_rate": r.q0,
                 "q1_mean_epsilon": r.q1, "q2_force_closure_rate": r.q2,
-                "sc_success_rate": r.sc, "optimised": r.optimised,
+                "sc_success_rate": r.sc, "part_touch": r.part_touch, "optimised": r.optimised,
                 "pose_in_part": {"position": dict(zip("xyz", pi, strict=True)),
                                  "orientation": dict(zip("xyzw", qi, strict=True))},
                 "source_grasp_id": r.source_grasp_id,
@@ -354,7 +357,9 @@ def template_out(row, pose: Pose | None = None) -> TemplateOut:
         functional_label=row.functional_label, tasks=list(row.tasks), hand=row.hand,
         transferability=float(row.transferability), q0_collision_rate=float(row.q0),
         q1_mean_epsilon=float(row.q1), q2_force_closure_rate=float(row.q2),
-        sc_success_rate=float(row.sc), optimised=row.optimised,
+        sc_success_rate=float(row.sc),
+        part_touch=None if row.part_touch is None else float(row.part_touch),
+        optimised=row.optimised,
         pose_in_part=pose if pose is not None else pose_out(row.T_part_tcp),
         source_grasp_id=row.source_grasp_id,
     )

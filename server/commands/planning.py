@@ -60,6 +60,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         f"{len(report['grasps'])} stable grasps from {stats['candidates']} candidates "
         f"({stats['success_rate']:.0%}) on {obj.name}/{args.part} with {args.hand}"
     )
+    print("rejected: " + ", ".join(f"{k} {n}" for k, n in stats["rejections"].items()))
     for g in report["grasps"][:10]:
         print(f"  grasp {g['id']}: epsilon {g['epsilon']:.4f}  contacts {g['n_contacts']}")
     return 0

@@ -26,7 +26,8 @@ def cmd_templates_build(args: argparse.Namespace) -> int:
     for part, n in r["per_part"].items():
         best = r["best_T"][part]
         print(f"  {part:<14} {n:>4} templates from {r['instances'][part]} instances, best T "
-              + ("n/a" if best is None else f"{best:.3f}"))
+              + ("n/a" if best is None else f"{best:.3f}")
+              + f", {r['rejected_off_part'][part]} rejected off the part")
     return 0
 
 
@@ -35,10 +36,12 @@ def cmd_templates_list(args: argparse.Namespace) -> int:
         rows = store.query_templates(category=args.category, part=args.part, hand=args.hand,
                                      task=args.task, limit=args.limit)
     print(f"{'id':>6} {'part':<14} {'hand':<12} {'T':>7} {'sc':>5} {'q0':>5} {'q1':>7} "
-          f"{'q2':>5} opt")
+          f"{'q2':>5} {'touch':>5} opt")
     for t in rows:
+        touch = "n/a" if t.part_touch is None else f"{t.part_touch:.2f}"
         print(f"{t.id:>6} {t.part_name:<14} {t.hand:<12} {t.transferability:>7.3f} {t.sc:>5.2f} "
-              f"{t.q0:>5.2f} {t.q1:>7.4f} {t.q2:>5.2f} {'yes' if t.optimised else 'no'}")
+              f"{t.q0:>5.2f} {t.q1:>7.4f} {t.q2:>5.2f} {touch:>5} "
+              f"{'yes' if t.optimised else 'no'}")
     return 0
 
 
@@ -64,13 +67,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"report: {page}")
 
     print(f"{'category':<13} {'part':<13} {'inst':>4} {'all %':>6} {'top5 %':>6} "
-          f"{'opt5 %':>6} {'rho':>6}")
+          f"{'opt5 %':>6} {'rho':>6} {'touch %':>7} {'touch5 %':>8} {'rej':>4}")
     for p in s["parts"]:
         rho = p.get("spearman_T_success")
+        rejected = p.get("rejected_off_part")
         print(f"{p['category']:<13} {p['part']:<13} {p['instances']:>4} "
               f"{_pct(p.get('success_all')):>6} {_pct(p.get('success_top5')):>6} "
               f"{_pct(p.get('success_top5_optimised')):>6} "
-              f"{'n/a' if rho is None else f'{rho:.3f}':>6}")
+              f"{'n/a' if rho is None else f'{rho:.3f}':>6} "
+              f"{_pct(p.get('part_touch')):>7} {_pct(p.get('part_touch_top5')):>8} "
+              f"{'n/a' if rejected is None else f'{rejected:.1f}':>4}")
         if "physics_all" in p:
             print(f"{'':<13} {'  physics':<13} {'':>4} {_pct(p['physics_all']):>6} "
                   f"{_pct(p['physics_top5']):>6} {_pct(p['physics_top5_optimised']):>6} "

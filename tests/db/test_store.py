@@ -116,7 +116,7 @@ def template_row(rng, T, **kw):
     row = dict(
         category="hammer", part_name="handle", hand="parallel", T_part_tcp=rigid(rng),
         T_part_tcp_initial=rigid(rng), transferability=T, q0=0.1, q1=0.2, q2=0.9, sc=0.8,
-        optimised=True, seed=5,
+        part_touch=0.75, optimised=True, seed=5,
     )
     row.update(kw)
     return row
@@ -127,7 +127,7 @@ def template_row(rng, T, **kw):
 
 def test_fresh_database_is_migrated_to_the_number_of_migrations(tmp_path):
     with Store(tmp_path / "a.sqlite") as s:
-        assert s.schema_version == len(migrations()) == 3
+        assert s.schema_version == len(migrations()) >= 4
         tables = {r[0] for r in s._all("SELECT name FROM sqlite_master WHERE type = 'table'")}
     assert {"categories", "category_parts", "meshes", "objects", "segmentations", "parts",
             "hands", "grasps", "templates", "transfer_weights", "evaluations", "jobs",
@@ -163,6 +163,25 @@ def test_database_at_an_older_version_is_migrated_forward(tmp_path):
         assert {"jobs_status", "templates_by_part"} <= indexes
         job = s.create_job("segment", {"object": 1})
         assert s.get_job(job).status == "queued"
+
+
+def test_templates_of_a_store_older_than_the_part_touch_read_as_not_measured(tmp_path, rng):
+    path = tmp_path / "v3.sqlite"
+    with Store(path) as s:
+        s.ensure_categories(CATEGORIES.values())
+        s.add_hand("parallel", urdf_path="p.urdf")
+        tid = s.add_templates([template_row(rng, 0.5)])[0]
+    conn = sqlite3.connect(path, isolation_level=None)  # as migration 0003 left the table
+    conn.execute("ALTER TABLE templates DROP COLUMN part_touch")
+    conn.execute("PRAGMA user_version = 3")
+    conn.close()
+    with Store(path) as s:
+        assert s.schema_version == len(migrations())
+        assert s.get_template(tid).part_touch is None
+        new = s.add_templates([template_row(rng, 0.4, part_touch=0.25)])[0]
+        assert s.get_template(new).part_touch == 0.25
+        assert s.add_templates([template_row(rng, 0.3, part_touch=None)])
+        assert s.check() == []
 
 
 def test_concurrent_first_opens_migrate_once(tmp_path):
@@ -386,8 +405,8 @@ def test_templates_round_trip_and_query_order(store, rng):
     t = store.get_template(ids[0])
     assert t.T_part_tcp.tobytes() == rows[0]["T_part_tcp"].tobytes()
     assert t.T_part_tcp_initial.tobytes() == rows[0]["T_part_tcp_initial"].tobytes()
-    assert (t.transferability, t.q0, t.q1, t.q2, t.sc, t.optimised, t.seed) == (
-        0.3, 0.1, 0.2, 0.9, 0.8, True, 5)
+    assert (t.transferability, t.q0, t.q1, t.q2, t.sc, t.part_touch, t.optimised, t.seed) == (
+        0.3, 0.1, 0.2, 0.9, 0.8, 0.75, True, 5)
     assert (t.functional_label, t.tasks) == ("handle", ("use", "handover"))  # vocabulary default
     head = store.get_template(ids[3])
     np.testing.assert_array_equal(head.T_part_tcp_initial, head.T_part_tcp)
@@ -569,6 +588,10 @@ def test_invalid_rows_store_nothing(store, rng):
     bad = template_row(rng, 0.4, q2=1.5)
     with pytest.raises(ValueError, match="q0, q2, sc"):
         store.add_templates([template_row(rng, 0.5), bad])
+    for touch in (1.2, -0.1, float("nan"), "0.5"):
+        with pytest.raises(ValueError, match=r"rows \[1\]: part_touch must be None or in"):
+            store.add_templates([template_row(rng, 0.5), template_row(rng, 0.4,
+                                                                       part_touch=touch)])
     T = rigid(rng)
     T[:3, :3] *= 1.01
     with pytest.raises(ValueError, match="not rigid"):

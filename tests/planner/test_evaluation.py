@@ -24,7 +24,9 @@ def _pool():
     col = np.zeros((4, m), dtype=bool)
     col[1] = True
     eps = np.where(ok, 0.1, 0.0)
-    return Pool(np.tile(np.eye(4), (4, 1, 1)), source, TransferOutcomes(att, col, ok, eps)), m
+    on = np.ones((4, m))  # every transfer on the part
+    out = TransferOutcomes(att, col, ok, eps, on, att.astype(np.int64))
+    return Pool(np.tile(np.eye(4), (4, 1, 1)), source, out), m
 
 
 W = np.array([-1.0, 0.0, 1.0])  # T = q2 - q0
@@ -63,6 +65,31 @@ def test_summary_numbers():
     assert s["categories"]["hammer"]["success_all"] == pytest.approx(p["success_all"])
 
 
+def test_folds_reject_grasps_off_the_part_and_summarise_the_part_touch():
+    pool, m = _pool()
+    o = pool.outcomes
+    touch = np.ones((4, m))
+    touch[3] = 0.25  # grasp 3 closes mostly on another part everywhere
+    touch[0, 3] = 0.5  # grasp 0 is half on the part of instance 3: still on it
+    pool = Pool(pool.T, pool.source, TransferOutcomes(o.attempted, o.collision, o.force_closure,
+                                                      o.epsilon, touch, o.contacts))
+    fs = folds(pool, m, W)
+    # Grasp 3 (planned on 2) is rejected wherever it is a template: folds 0, 1, 3.
+    assert [f.rejected for f in fs] == [1, 1, 0, 1]
+    assert all(3 not in f.templates for f in fs)
+    np.testing.assert_array_equal(fs[3].templates, [0, 2, 1])
+    np.testing.assert_allclose(fs[3].part_touch, [0.5, 1.0, 1.0])
+    np.testing.assert_array_equal(fs[3].success, [True, True, False])
+    s = summarise([PartEvaluation("hammer", "handle", m, fs, [[True]] * 4,
+                                  optimised_part_touch=[[1.0], [None], [0.5], [1.0]])],
+                  EvalSettings(top_fraction=0.25, percentages=(25, 100)))
+    p = s["parts"][0]
+    assert p["part_touch"] == pytest.approx(np.mean([1.0, 1.0, 1.0, 2.5 / 3]))
+    assert p["part_touch_top5"] == pytest.approx(np.mean([1.0, 1.0, 1.0, 0.5]))
+    assert p["part_touch_top5_optimised"] == pytest.approx(2.5 / 3)  # the fold without contact
+    assert p["rejected_off_part"] == pytest.approx(0.75)
+
+
 def test_n_top():
     assert [n_top(n, 0.05) for n in (0, 1, 19, 20, 21, 40, 41)] == [0, 1, 1, 1, 2, 2, 3]
 
@@ -76,6 +103,7 @@ def test_report_writes_pngs_and_html(tmp_path):
         assert (tmp_path / "rep" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     html = page.read_text()
     assert page.name == PAGE and FIG6 in html and FIG7 in html and "handle" in html
+    assert "<th>part touch: all</th>" in html and "<td>100.0 %</td>" in html
 
 
 def _box_grasp():

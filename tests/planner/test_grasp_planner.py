@@ -7,6 +7,7 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
+from planner.contacts import part_touch, touches_part
 from planner.grasp_planner import (
     GraspProhibitedError,
     execute_grasp_at,
@@ -18,6 +19,7 @@ from planner.grasp_planner import (
 )
 from planner.hands import get_hand
 from planner.sim import GraspSim
+from tests.planner.bars import ringed_bar
 
 
 @pytest.fixture(scope="module")
@@ -217,3 +219,23 @@ def test_part_larger_than_the_opening_cannot_be_grasped():
                   np.array([0.0, 0.0, 0.0]))
     out = execute_grasp_at((box.vertices, box.faces), h, T)
     assert out.collision and not out.success
+
+
+def test_grasps_whose_contacts_lie_mostly_off_the_part_are_rejected():
+    # The part is an 8 mm ring of a bar; the Panda's pads touch the bar over about
+    # 17 mm along its axis, so most grasps centred on the ring touch mostly the rest.
+    bar = ringed_bar()
+    z = bar.triangles_center[:, 2]
+    sdf = np.full(len(bar.faces), 0.03)
+    ring = np.abs(z - 0.15) < 0.004
+    res = plan_grasps(bar.vertices, bar.faces, ring, sdf, "panda", n_grasps=3, seed=1,
+                      max_candidates=30, part="ring")
+    assert res.stats.rejections["off_part"] >= 1
+    assert res.stats.candidates == res.stats.grasps + sum(res.stats.rejections.values())
+    for g in res.grasps:  # what is kept touches mostly the ring
+        assert touches_part(part_touch(g.contacts.points, bar, ring))
+    # The same bar and seeds with a 6 cm band as the part: nothing is off the part.
+    band = np.abs(z - 0.15) < 0.03
+    wide = plan_grasps(bar.vertices, bar.faces, band, sdf, "panda", n_grasps=3, seed=1,
+                       max_candidates=30, part="band")
+    assert wide.stats.rejections["off_part"] == 0 and len(wide.grasps) == 3

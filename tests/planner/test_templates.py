@@ -7,9 +7,17 @@ import pytest
 
 from planner.dataset import generate_object
 from planner.hands import get_hand
-from planner.templates import OptimiserSettings, build_part_templates, optimise_translation
+from planner.templates import (
+    OptimiserSettings,
+    TransferEvaluator,
+    build_part_templates,
+    on_its_part,
+    optimise_translation,
+    plan_candidate,
+)
 from planner.transfer import make_instance
 from planner.transferability import fit_weights, transferability
+from tests.planner.bars import ringed_bar
 
 
 def test_fit_recovers_exact_linear_weights_and_is_reproducible():
@@ -84,3 +92,48 @@ def test_build_templates_keeps_both_transforms_and_never_lowers_T():
         assert np.abs(t.T_part_tcp[:3, 3] - t.T_part_tcp_initial[:3, 3]).max() <= 0.01 + 1e-12
         assert t.transferability == pytest.approx(
             transferability(np.array([t.q0, t.q1, t.q2]), (-1.0, 10.0, 1.0)))
+
+
+def _bar_instance(name, part):
+    bar = ringed_bar()
+    z = bar.triangles_center[:, 2]
+    faces = {"middle": np.abs(z - 0.15) < 0.03, "ends": (z < 0.03) | (z > 0.27)}[part]
+    return make_instance(name, bar.vertices, bar.faces, faces, np.full(len(bar.faces), 0.03))
+
+
+@pytest.fixture(scope="module")
+def swapped_bars():
+    """Two instances of one bar whose "head" is its middle on one and its two ends on the other.
+
+    Both parts are centred on z = 0.15, so their part frames coincide and a grasp
+    of one instance's head lands, in force closure, on the other's remaining part.
+    """
+    return _bar_instance("middle_head", "middle"), _bar_instance("ends_head", "ends")
+
+
+def test_a_candidate_that_closes_on_the_other_part_is_no_success(swapped_bars):
+    hand = get_hand("panda")
+    ev = TransferEvaluator(list(swapped_bars), hand)
+    try:
+        for source in (0, 1):
+            cand = plan_candidate(swapped_bars, hand, seed=0, candidate=0, source=source)
+            m = ev.measures(cand.T_part_tcp, [1 - source])
+            # Collision-free force closure, as the paper's success would count it...
+            assert (m.q0[0], m.q2[0]) == (0.0, 1.0)
+            # ...but none of its contacts on the target's head: no success, rejected.
+            assert (m.part_touch[0], m.sc[0]) == (0.0, 0.0)
+            assert not on_its_part(m)[0]
+    finally:
+        ev.close()
+
+
+def test_build_rejects_templates_that_land_on_another_part(swapped_bars):
+    w = np.array([-1.0, 1.0, 1.0])
+    kw = dict(category="hammer", part="head", functional_label="action", n_templates=2,
+              seed=0, max_attempts=4)
+    assert build_part_templates(list(swapped_bars), "panda", w, **kw) == []
+    same = [swapped_bars[0], _bar_instance("middle_head_2", "middle")]
+    kept = build_part_templates(same, "panda", w, **kw)
+    assert len(kept) == 2
+    for t in kept:
+        assert t.part_touch >= 0.5 and t.sc == 1.0

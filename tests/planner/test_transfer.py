@@ -62,17 +62,29 @@ def test_measures_known_numbers():
     col = np.array([[False, True, False, False], [False, False, False, True]])
     fc = np.array([[False, True, True, False], [True, True, False, True]])
     eps = np.array([[0.0, 0.3, 0.1, 0.0], [0.2, 0.4, 0.0, 0.6]])
-    out = TransferOutcomes(att, col, fc, eps)
+    touch = np.array([[0.0, 1.0, 0.8, 0.0], [1.0, 0.25, 0.0, 0.5]])
+    n_contacts = np.array([[0, 6, 5, 0], [6, 4, 0, 4]])
+    out = TransferOutcomes(att, col, fc, eps, touch, n_contacts)
     m = transfer_measures(out)
     np.testing.assert_array_equal(m.n, [3, 3])
-    np.testing.assert_allclose(m.sc, [1 / 3, 2 / 3])  # collision-free and force closure
+    # Collision-free, force closure and on the part: grasp 1's force closure on
+    # instance 1 has a quarter of its contacts on the part, so it is no success.
+    np.testing.assert_allclose(m.sc, [1 / 3, 1 / 3])
     np.testing.assert_allclose(m.q0, [1 / 3, 1 / 3])
     np.testing.assert_allclose(m.q1, [0.4 / 3, 1.2 / 3])
     np.testing.assert_allclose(m.q2, [2 / 3, 1.0])
+    # Mean over the transfers that touch at all (grasp 0 touched nothing on instance 3).
+    np.testing.assert_allclose(m.part_touch, [0.9, 1.75 / 3])
     # Masking instance 3 out (a left-out object).
     m2 = transfer_measures(out, np.array([True, True, True, False]))
     np.testing.assert_array_equal(m2.n, [2, 2])
-    np.testing.assert_allclose(m2.sc, [0.5, 1.0])
+    np.testing.assert_allclose(m2.sc, [0.5, 0.5])
+    np.testing.assert_allclose(m2.part_touch, [0.9, 0.625])
     back = TransferOutcomes.from_json_dict(out.to_json_dict())
-    np.testing.assert_array_equal(back.epsilon, eps)
-    np.testing.assert_array_equal(back.success, out.success)
+    for field in ("attempted", "collision", "force_closure", "epsilon", "part_touch",
+                  "contacts"):
+        np.testing.assert_array_equal(getattr(back, field), getattr(out, field))
+    # A checkpoint written before the part touch was recorded reads as on the part.
+    old = {k: v for k, v in out.to_json_dict().items() if k not in ("part_touch", "contacts")}
+    legacy = TransferOutcomes.from_json_dict(old)
+    np.testing.assert_array_equal(legacy.success, att & ~col & fc)

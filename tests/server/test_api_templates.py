@@ -66,7 +66,8 @@ def test_template_fields_and_single_part_and_hand(api):
     T = np.eye(4)
     T[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
     T[:3, 3] = [0.01, 0.02, 0.03]
-    (tid,) = api.store.add_templates([template_row("mug", "handle", 0.7, T_part_tcp=T)])
+    (tid,) = api.store.add_templates([{**template_row("mug", "handle", 0.7, T_part_tcp=T),
+                                       "part_touch": 0.625}])
     api.store.add_templates([template_row("mug", "body", 0.9), template_row("mug", "body", 0.8)])
     page = api.get("/api/v1/templates", params={"category": "mug", "part": "handle"}).json()
     assert TemplatePage.model_validate(page).items[0].pose_in_part.position.x == 0.01
@@ -74,6 +75,7 @@ def test_template_fields_and_single_part_and_hand(api):
     assert t["id"] == tid and t["part"] == "handle" and t["hand"] == "panda"
     assert t["functional_label"] == "handle" and t["tasks"] == ["use", "pour"]
     assert t["transferability"] == 0.7 and t["sc_success_rate"] == 0.8
+    assert t["part_touch"] == 0.625
     pose = t["pose_in_part"]
     assert pose["position"] == {"x": 0.01, "y": 0.02, "z": 0.03}
     s = np.sqrt(0.5)
@@ -81,6 +83,8 @@ def test_template_fields_and_single_part_and_hand(api):
     ts = [t["transferability"] for t in
           api.get("/api/v1/templates", params={"category": "mug"}).json()["items"]]
     assert ts == [0.9, 0.8, 0.7]
+    body = api.get("/api/v1/templates", params={"category": "mug", "part": "body"}).json()
+    assert [t["part_touch"] for t in body["items"]] == [None, None]  # not measured
     one = api.get("/api/v1/templates", params={"category": "mug", "limit": 1}).json()
     assert one["next_offset"] == 1 and one["items"][0]["transferability"] == 0.9
     assert api.get("/api/v1/templates", params={"category": "mug", "hand": "barrett_bh8"}

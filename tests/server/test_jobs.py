@@ -13,6 +13,7 @@ import pytest
 from db.store import open_store
 from planner.dataset import generate_object
 from server import cli, jobs, pipeline
+from tests.planner.bars import ringed_bar
 
 
 def _make_home(path, n=3):
@@ -114,6 +115,35 @@ def test_templates_build_stores_ordered_templates_and_replaces_them(tmp_path):
             assert t.optimised and t.seed == 0 and t.functional_label == "handle"
             assert t.transferability == pytest.approx(-t.q0 + 10 * t.q1 + t.q2)
             np.testing.assert_array_equal(t.T_part_tcp[:3, :3], t.T_part_tcp_initial[:3, :3])
+
+
+def test_templates_build_rejects_candidates_that_land_on_another_part(tmp_path, capsys):
+    # Two "hammers" of one bar: the head is the middle 6 cm of one and the two 3 cm
+    # ends of the other, both centred on z = 0.15 (same part frame). Every head
+    # grasp of one lands, in force closure, on the other's handle.
+    bar = ringed_bar()
+    z = bar.triangles_center[:, 2]
+    heads = {"bar_middle": np.abs(z - 0.15) < 0.03, "bar_ends": (z < 0.03) | (z > 0.27)}
+    with open_store(tmp_path) as store:
+        pipeline.ensure_categories(store)
+        pipeline.ensure_hands(store)
+        store.add_objects([dict(name=name, category="hammer", vertices=bar.vertices,
+                                faces=bar.faces, source="generated",
+                                gt_face_part=np.where(head, 0, 1),
+                                gt_part_names=["head", "handle"]) for name, head in heads.items()])
+        store.set_weights([-1.0, 1.0, 1.0], fit_quality=0.5, n_samples=10)
+    job_id = jobs.create_job(tmp_path, "templates_build", {"category": "hammer", "per_part": 3})
+    r = jobs.run_job(tmp_path, job_id, settings=jobs.JobSettings(workers=0))["result"]
+    assert r["per_part"]["head"] == 0 and r["rejected_off_part"]["head"] >= 1
+    with open_store(tmp_path) as store:
+        rows = store.query_templates(category="hammer")
+        assert len(rows) == r["templates"] == r["per_part"]["handle"]
+        assert all(t.part_touch >= 0.5 for t in rows)  # measured, stored, read back
+    assert cli.main(["--home", str(tmp_path), "templates", "list", "--category", "hammer"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[-2:] == ["touch", "opt"]
+    assert [float(x.split()[-2]) for x in lines[1:]] == [
+        pytest.approx(t.part_touch, abs=0.005) for t in rows]
 
 
 def test_templates_build_without_weights_and_too_few_candidates_fails(tmp_path):
