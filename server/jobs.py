@@ -234,8 +234,14 @@ def run_job(store_path: str | Path, job_id: int, *, progress: Progress | None = 
                                      progress_done=len(done))
         except BaseException as exc:
             if isinstance(exc, Exception):
-                log.exception("job %d failed", job_id)
                 msg = f"{type(exc).__name__}: {exc}"
+                if isinstance(exc, ValueError):
+                    # Bad input (e.g. a refused weights fit): the caller shows the message
+                    # once; the detached runner logs it at INFO.
+                    log.info("job %d failed: %s", job_id, msg)
+                    log.debug("job %d failed", job_id, exc_info=True)
+                else:
+                    log.exception("job %d failed", job_id)
                 try:
                     store.update_job(job_id, status="failed", error=msg[:2000])
                 except ValueError:

@@ -394,6 +394,7 @@ def _run_parallel(fn, jobs: list[tuple], workers: int, progress: Progress) -> li
 
 def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5,
              templates_per_part: int = 10, seed: int = 0,
+             weight_grasps_per_instance: int | None = None,
              workers: int | None = None, progress: ProgressFactory = _no_progress,
              say: Callable[[str], None] = log.info) -> dict:
     """The offline pipeline on the embedded default, picking up where it left off.
@@ -402,9 +403,11 @@ def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5,
     registers the built-in hands, segments every unsegmented object (mapping
     segments to the category's parts with default labels) and plans
     ``grasps_per_part`` grasps with ``hand`` on every labelled part that has
-    none yet, fits global transferability weights if none are stored, and
-    builds ``templates_per_part`` templates per part for every category without
-    templates of ``hand``. Returns a summary per category.
+    none yet, fits global transferability weights if none are stored
+    (``weight_grasps_per_instance`` grasps per instance, default
+    :data:`WEIGHT_GRASPS_PER_INSTANCE`), and builds ``templates_per_part``
+    templates per part for every category without templates of ``hand``.
+    Returns a summary per category.
     """
     import os
 
@@ -452,7 +455,9 @@ def run_demo(store: Store, *, hand: str = "panda", grasps_per_part: int = 5,
         finally:
             close()
         say(f"planned grasps on {len(jobs)} parts")
-    ensure_global_weights(store, hand=hand, seed=seed, progress=progress, say=say)
+    ensure_global_weights(store, hand=hand, seed=seed, progress=progress, say=say,
+                          grasps_per_instance=weight_grasps_per_instance
+                          or WEIGHT_GRASPS_PER_INSTANCE)
     build_missing_templates(store, hand=hand, per_part=templates_per_part, seed=seed,
                             progress=progress, say=say)
     return demo_summary(store, hand)
@@ -468,8 +473,16 @@ def labelled_instances(store: Store, category: str) -> dict[str, int]:
     return counts
 
 
+WEIGHT_GRASPS_PER_INSTANCE = 3
+"""Grasps the demo's weights fit plans on every labelled instance of every part.
+
+The paper fitted its weights on more than 100 objects; the default data set
+has 68, so one grasp per instance gave 125 grasps, and the fit's bootstrap
+intervals were wide. Three give about 370 grasps and 5,000 transfers."""
+
+
 def ensure_global_weights(store: Store, *, hand: str, seed: int = 0,
-                          grasps_per_instance: int = 1,
+                          grasps_per_instance: int = WEIGHT_GRASPS_PER_INSTANCE,
                           progress: ProgressFactory = _no_progress,
                           say: Callable[[str], None] = log.info) -> None:
     """Fit and store global transferability weights (eq. 3) if the store has none.
@@ -479,7 +492,8 @@ def ensure_global_weights(store: Store, *, hand: str, seed: int = 0,
     whose grasps all transfer well gets w = [0, 0, 1]); one fit over every
     category's parts is what the paper's correlation analysis does. Runs as a
     checkpointed ``weights_fit`` job on the stored labels; skipped with a
-    message when the store holds too few labelled instances.
+    message when the store holds too few labelled instances or the fit is
+    refused (:func:`planner.transferability.fit_weights`).
     """
     try:
         store.get_weights(None)
@@ -495,8 +509,11 @@ def ensure_global_weights(store: Store, *, hand: str, seed: int = 0,
     status = _run_resumable_job(store, "weights_fit", params, "weights", progress, say)
     if status is not None and status["status"] == "done":
         r = status["result"]
-        say(f"weights: w = {[round(x, 3) for x in r['w']]}, R^2 {r['r2']:.3f} "
-            f"on {r['n_samples']} grasps")
+        ci = ", ".join(f"[{lo:+.3f}, {hi:+.3f}]" for lo, hi in r["interval"])
+        say(f"weights: w = {[round(x, 3) for x in r['w']]} "
+            f"({100 * r['confidence']:.0f} % intervals {ci}), R^2 {r['r2']:.3f} "
+            f"on {r['n_samples']} grasps ({grasps_per_instance} per instance, "
+            f"{r['transfers']} transfers)")
 
 
 def build_missing_templates(store: Store, *, hand: str, per_part: int, seed: int = 0,

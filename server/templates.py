@@ -33,7 +33,12 @@ from planner import categories
 from planner.contacts import touches_part
 from planner.templates import on_its_part
 from planner.transfer import TransferOutcomes, make_instance, transfer_measures, transfer_outcomes
-from planner.transferability import fit_weights, transferability
+from planner.transferability import (
+    MIN_FIT_GRASPS,
+    WeightsFitError,
+    fit_weights,
+    transferability,
+)
 
 log = logging.getLogger(__name__)
 
@@ -265,8 +270,19 @@ def _measures(unit: dict):
     return transfer_measures(TransferOutcomes.from_json_dict(unit["outcomes"]))
 
 
-def _fit_record(q: np.ndarray, sc: np.ndarray) -> dict:
-    fit = fit_weights(q, sc)
+def _fit_record(q: np.ndarray, sc: np.ndarray, *, fallback: str | None = None) -> dict:
+    """The weights fitted on ``q``, ``sc`` as a job records them.
+
+    ``fallback`` names the job fitting its own weights because none are
+    stored: a refused fit then says to run ``partgrasp weights fit``.
+    """
+    try:
+        fit = fit_weights(q, sc)
+    except WeightsFitError as exc:
+        if fallback is None:
+            raise
+        raise WeightsFitError(f"no transferability weights stored and the {fallback} cannot "
+                              f"give them ({exc}): run `partgrasp weights fit` first") from None
     return {"w": list(fit.w), "fit": fit.to_json_dict(), "source": "fitted"}
 
 
@@ -290,9 +306,9 @@ class TemplatesBuild(_Kind):
     Params: ``category``, ``hand`` (panda), ``per_part`` (10), ``optimize`` (False),
     ``seed`` (0), ``labels`` (ground-truth), ``maxeval`` (24), ``bound`` (0.01 m).
     Weights: the latest stored set for the category; without one they are fitted
-    on the candidates' own transfers (at least 6 needed). Candidates whose
-    transfers touch mostly another part (:func:`planner.templates.on_its_part`)
-    are neither optimised nor stored;
+    on the candidates' own transfers (:func:`planner.transferability.fit_weights`
+    refuses too few). Candidates whose transfers touch mostly another part
+    (:func:`planner.templates.on_its_part`) are neither optimised nor stored;
     an optimised pose that leaves the part is not used.
     """
 
@@ -357,12 +373,9 @@ class TemplatesBuild(_Kind):
         if self.stored is not None:
             return {"w": self.stored.w.tolist(), "source": "stored", "id": self.stored.id}
         ms = [_measures(u) for *_, u in self._cands(done, on_part_only=False)]
-        if len(ms) < 6:
-            raise ValueError("no transferability weights stored and too few candidates to fit "
-                             "them: run `partgrasp weights fit` first")
-        q = np.concatenate([m.q for m in ms])
-        sc = np.concatenate([m.sc for m in ms])
-        return _fit_record(q, sc)
+        q = np.concatenate([m.q for m in ms]) if ms else np.zeros((0, 3))
+        sc = np.concatenate([m.sc for m in ms]) if ms else np.zeros(0)
+        return _fit_record(q, sc, fallback="build's candidates")
 
     def finish(self, store: Store, done: dict) -> dict:
 
@@ -477,7 +490,10 @@ class WeightsFit(_PoolKind):
     Params: ``category`` ("all"), ``hand``, ``seed``, ``labels``,
     ``grasps_per_instance`` (2): that many grasps are planned on every instance
     of every part and transferred to the part's other instances; the weights
-    are fitted on all of them and stored (globally for "all").
+    are fitted on all of them (:func:`planner.transferability.fit_weights`) and
+    stored with their bootstrap intervals (globally for "all"). A store that
+    cannot give :data:`planner.transferability.MIN_FIT_GRASPS` grasps even if
+    every planning succeeds is refused before any work.
     """
 
     phases = ("pool",)
@@ -493,6 +509,14 @@ class WeightsFit(_PoolKind):
         self.p = self.check_params(params)
         self.job_id = job_id
         self._load(store)
+        n = sum(len(v) for v in self.parts.values())
+        most = n * int(self.p["grasps_per_instance"])
+        if most < MIN_FIT_GRASPS:
+            raise WeightsFitError(
+                f"the weights fit needs at least {MIN_FIT_GRASPS} grasps (MIN_FIT_GRASPS) and "
+                f"{self.p['category']!r} gives at most {most} ({n} part instances x "
+                f"{self.p['grasps_per_instance']} grasps): raise --grasps-per-instance or "
+                "label more objects")
 
     def units(self, phase: str, done: dict) -> list:
         return self.pool_units()
@@ -501,6 +525,8 @@ class WeightsFit(_PoolKind):
         q, sc = self.weight_data(done)
         rec = _fit_record(q, sc)
         fit = rec["fit"]
+        fit["transfers"] = sum(int(transfer_measures(self.pool(done, c, p).outcomes).n.sum())
+                               for c, p in self.parts)
         counts = {f"{c}/{p}": len(v) for (c, p), v in self.parts.items()}
         data = {**fit, "q": q.tolist(), "sc": sc.tolist(), "instances": counts,
                 "hand": self.hand.name, "seed": self.p["seed"], "labels": self.p["labels"],
@@ -564,7 +590,7 @@ class Evaluate(_PoolKind):
         if self.stored is not None:
             return {"w": self.stored.w.tolist(), "source": "stored", "id": self.stored.id}
         q, sc = self.weight_data(done)
-        return _fit_record(q, sc)
+        return _fit_record(q, sc, fallback="evaluation's pool")
 
     def summary(self, done: dict) -> dict:
         from planner.evaluation import PartEvaluation, folds, summarise

@@ -97,9 +97,18 @@ def cmd_weights_fit(args: argparse.Namespace) -> int:
     if r is None:
         return status
     print(f"weights {r['weights_id']}: w = [{', '.join(f'{x:+.4f}' for x in r['w'])}] "
-          f"(intercept {r['intercept']:+.4f}), R^2 {r['r2']:.3f} on {r['n_samples']} grasps; "
+          f"(intercept {r['intercept']:+.4f}), R^2 {r['r2']:.3f} on {r['n_samples']} grasps "
+          f"({r['transfers']} transfers); "
           f"corr(q_i, sc) = [{', '.join(f'{x:+.3f}' for x in r['correlations'])}]")
+    print(f"{100 * r['confidence']:.0f} % bootstrap intervals ({r['resamples']} resamples, "
+          f"seed {r['seed']}):")
+    for name, w, (lo, hi) in zip(WEIGHT_NAMES, r["w"], r["interval"], strict=True):
+        print(f"  {name:<24} {w:+.4f}  [{lo:+.4f}, {hi:+.4f}]")
     return 0
+
+
+WEIGHT_NAMES = ("w0 (collision rate)", "w1 (mean epsilon)", "w2 (force-closure rate)")
+"""What each weight of eq. (3) multiplies, in order."""
 
 
 def add_parsers(sub: Subparsers) -> None:
@@ -154,9 +163,13 @@ def add_parsers(sub: Subparsers) -> None:
         help="recompute the weights by a correlation analysis over the data set",
         description=(
             "Plan grasps on every instance of every part, transfer them to the part's other "
-            "instances and fit sc ~ w0 q0 + w1 q1 + w2 q2 by least squares; store the weights "
-            "with their data and R^2."),
+            "instances and fit sc ~ w0 q0 + w1 q1 + w2 q2 by least squares under the signs of "
+            "the measures' correlations with sc (a weight is 0 or has its correlation's sign); "
+            "store the weights with their data, R^2 and bootstrap intervals. Refuses too few "
+            "grasps (planner.transferability.MIN_FIT_GRASPS), a constant sc and data no "
+            "measure correlates with."),
     )
     c.add_argument("--category", default="all", help="a category, or 'all' (default)")
-    c.add_argument("--grasps-per-instance", type=int, default=2)
+    c.add_argument("--grasps-per-instance", type=int, default=2,
+                   help="grasps planned on every instance (default 2)")
     add_job_options(c)

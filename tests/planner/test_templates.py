@@ -16,7 +16,14 @@ from planner.templates import (
     plan_candidate,
 )
 from planner.transfer import make_instance
-from planner.transferability import fit_weights, transferability
+from planner.transferability import (
+    MIN_FIT_GRASPS,
+    FitSettings,
+    WeightsFitError,
+    correlations,
+    fit_weights,
+    transferability,
+)
 from tests.planner.bars import ringed_bar
 
 
@@ -30,6 +37,10 @@ def test_fit_recovers_exact_linear_weights_and_is_reproducible():
     assert fit.r2 == pytest.approx(1.0)
     assert fit.n_samples == 50
     assert fit.correlations[0] < 0 < fit.correlations[2]
+    # Exact data: a resample gives these weights unless it flips a weak correlation's
+    # sign (q1's and q2's are about +0.24), so each interval has them at one end.
+    for (lo, hi), true in zip(fit.interval, (-0.5, 2.0, 0.3), strict=True):
+        assert true in (pytest.approx(lo), pytest.approx(hi))
     assert fit_weights(q, sc) == fit
 
 
@@ -40,8 +51,84 @@ def test_fit_of_noisy_data_reports_r2_below_one():
     fit = fit_weights(q, sc)
     assert fit.w[0] < -0.5 and abs(fit.w[2]) < 0.2
     assert 0.3 < fit.r2 < 1.0
-    with pytest.raises(ValueError):
-        fit_weights(q[:1], sc[:1])
+
+
+def _collinear(n: int, seed: int):
+    """Data on which least squares gives epsilon a negative weight.
+
+    The success rate follows the force-closure rate ``q2`` with noise ``e``;
+    epsilon ``q1`` rises with ``q2`` (so it correlates positively with ``sc``) but
+    carries ``e`` with the other sign. Then ``sc = 1.25 q2 - 12.5 q1`` exactly.
+    """
+    rng = np.random.default_rng(seed)
+    q2 = rng.random(n)
+    e = rng.standard_normal(n)
+    q1 = 0.02 * q2 + 0.004 * e
+    q0 = 0.2 * rng.random(n)
+    return np.column_stack([q0, q1, q2]), q2 - 0.05 * e
+
+
+def test_least_squares_flips_epsilons_sign_and_the_fit_does_not():
+    q, sc = _collinear(300, 0)
+    r = correlations(q, sc)
+    assert r[1] > 0.2  # epsilon goes with success...
+    A = np.column_stack([q, np.ones(len(sc))])
+    ols = np.linalg.lstsq(A, sc, rcond=None)[0]
+    assert ols[1] == pytest.approx(-12.5, rel=1e-6)  # ...but least squares weighs it -12.5
+    fit = fit_weights(q, sc)
+    assert fit.w[1] >= 0.0 and fit.w[2] > 0.0
+    # Of two grasps as transferable (same q0, q2), the more robust is not ranked lower.
+    T = transferability(np.array([[0.1, 0.02, 0.9], [0.1, 0.01, 0.9]]), fit.w)
+    assert T[0] >= T[1]
+    assert np.dot(ols[:3], [0, 0.02, 0]) < np.dot(ols[:3], [0, 0.01, 0])  # OLS had them swapped
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_no_weight_has_the_sign_opposite_to_its_correlation(seed):
+    rng = np.random.default_rng(seed)
+    q, sc = _collinear(int(rng.integers(MIN_FIT_GRASPS, 400)), seed)
+    q = q * rng.choice([-1.0, 1.0], 3)  # every sign pattern of correlations
+    fit = fit_weights(q, sc, settings=FitSettings(resamples=50))
+    w, r = np.array(fit.w), np.array(fit.correlations)
+    assert np.all(w * r >= 0)
+    assert np.all(np.sign(w)[w != 0] == np.sign(r)[w != 0])
+    lo, hi = np.array(fit.interval).T
+    assert np.all(lo <= w + 1e-12) and np.all(w <= hi + 1e-12)
+
+
+def test_bootstrap_intervals_cover_the_true_weights_and_narrow_with_more_grasps():
+    def data(n):
+        rng = np.random.default_rng(n)
+        q = np.column_stack([rng.random(n), 0.05 * rng.random(n), rng.random(n)])
+        return q, -0.4 * q[:, 0] + 2.0 * q[:, 1] + 0.5 * q[:, 2] + 0.05 * rng.standard_normal(n)
+
+    small, large = fit_weights(*data(40)), fit_weights(*data(1000))
+    for fit in (small, large):
+        for (lo, hi), true in zip(fit.interval, (-0.4, 2.0, 0.5), strict=True):
+            assert lo <= true <= hi
+        assert fit.resamples == 1000 and fit.confidence == 0.95 and fit.seed == 0
+    width = np.diff(small.interval, axis=1).ravel(), np.diff(large.interval, axis=1).ravel()
+    assert np.all(width[1] < 0.5 * width[0])
+    # Seeded: the same seed gives the same intervals, another seed others.
+    again = fit_weights(*data(40), settings=FitSettings(seed=0))
+    other = fit_weights(*data(40), settings=FitSettings(seed=1))
+    assert again.interval == small.interval and other.interval != small.interval
+    assert other.w == small.w  # the weights themselves do not depend on the bootstrap
+
+
+def test_fit_refuses_too_few_grasps_a_constant_sc_and_uncorrelated_measures():
+    q, sc = _collinear(MIN_FIT_GRASPS, 3)
+    assert fit_weights(q, sc).n_samples == MIN_FIT_GRASPS
+    with pytest.raises(WeightsFitError, match=f"at least {MIN_FIT_GRASPS} grasps"):
+        fit_weights(q[:-1], sc[:-1])
+    with pytest.raises(WeightsFitError, match="same success rate sc = 0.8"):
+        fit_weights(q, np.full(len(sc), 0.8))
+    with pytest.raises(WeightsFitError, match="no measure correlates"):
+        fit_weights(np.tile([0.1, 0.01, 0.9], (len(sc), 1)), sc)
+    with pytest.raises(ValueError, match="finite"):
+        fit_weights(np.where(np.eye(len(sc), 3, dtype=bool), np.nan, q), sc)
+    with pytest.raises(ValueError, match="rows"):
+        fit_weights(q, sc[:-1])
 
 
 def test_transferability_orders_by_weighted_sum():

@@ -10,8 +10,10 @@ import time
 import numpy as np
 import pytest
 
+from db import NotFound
 from db.store import open_store
 from planner.dataset import generate_object
+from planner.transferability import MIN_FIT_GRASPS
 from server import cli, jobs, pipeline
 from tests.planner.bars import ringed_bar
 
@@ -29,8 +31,9 @@ def uninterrupted(tmp_path_factory):
     """The CLI's evaluation of 3 hammers run to the end in one process."""
     home = _make_home(tmp_path_factory.mktemp("full"))
     out = home / "ev.json"
+    # 3 hammers x 2 parts x 4 grasps: enough for the pool's weights fit (MIN_FIT_GRASPS)
     rc = cli.main(["--home", str(home), "evaluate", "--category", "hammer", "--json", str(out),
-                   "--report", str(home / "rep"), "--grasps-per-instance", "1",
+                   "--report", str(home / "rep"), "--grasps-per-instance", "4",
                    "--workers", "0"])
     assert rc == 0
     return home, json.loads(out.read_text())
@@ -55,14 +58,15 @@ def test_evaluate_cli_writes_json_and_report(uninterrupted):
         assert len(store.list_evaluations(kind="leave_one_out")) == 1
         w = store.get_weights("hammer")
         assert w.category == "hammer"
-        assert w.n_samples == 6 and len(w.data["q"]) == 6  # fitted on the pool, data kept
+        assert w.n_samples == len(w.data["q"]) >= MIN_FIT_GRASPS  # fitted on the pool, kept
+        assert len(w.data["interval"]) == 3
         np.testing.assert_allclose(w.w, s["weights"]["w"])
 
 
 def test_killed_job_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted):
     _, expected = uninterrupted
     home = _make_home(tmp_path / "killed")
-    params = {"category": "hammer", "grasps_per_instance": 1, "seed": 0,
+    params = {"category": "hammer", "grasps_per_instance": 4, "seed": 0,
               "labels": "ground-truth", "hand": "panda"}
     job_id = jobs.create_job(home, "evaluate", params)
     proc = jobs.spawn(home, job_id)
@@ -146,6 +150,34 @@ def test_templates_build_rejects_candidates_that_land_on_another_part(tmp_path, 
         pytest.approx(t.part_touch, abs=0.005) for t in rows]
 
 
+def test_a_weights_fit_on_too_few_grasps_is_refused_in_one_line(tmp_path, capsys):
+    home = _make_home(tmp_path / "few", n=2)  # 2 parts x 2 hammers x 2 grasps = 8 at most
+    assert cli.main(["--home", str(home), "weights", "fit", "--workers", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"partgrasp: error: the weights fit needs at least {MIN_FIT_GRASPS} grasps "
+                   "(MIN_FIT_GRASPS) and 'all' gives at most 8 (4 part instances x 2 grasps): "
+                   "raise --grasps-per-instance or label more objects"]
+    with open_store(home) as store:
+        with pytest.raises(NotFound):
+            store.get_weights()
+
+
+def test_weights_fit_prints_the_weights_with_their_intervals(tmp_path, capsys):
+    home = _make_home(tmp_path / "fit", n=2)
+    assert cli.main(["--home", str(home), "weights", "fit", "--workers", "0",
+                     "--grasps-per-instance", "6"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    with open_store(home) as store:
+        w = store.get_weights()
+    fit = w.data
+    assert fit["n_samples"] == w.n_samples >= MIN_FIT_GRASPS and len(fit["q"]) == w.n_samples
+    assert fit["transfers"] == w.n_samples  # two instances per part: one transfer each
+    assert out[1].startswith(f"95 % bootstrap intervals ({fit['resamples']} resamples, seed 0)")
+    for line, x, (lo, hi) in zip(out[2:5], w.w, fit["interval"], strict=True):
+        assert line.split()[-3:] == [f"{x:+.4f}", f"[{lo:+.4f},", f"{hi:+.4f}]"]
+        assert lo <= x <= hi
+
+
 def test_templates_build_without_weights_and_too_few_candidates_fails(tmp_path):
     home = _make_home(tmp_path / "now", n=2)
     job_id = jobs.create_job(home, "templates_build", {"category": "hammer", "per_part": 1})
@@ -202,13 +234,19 @@ def test_a_negative_worker_count_is_refused_before_any_job_is_recorded(tmp_path,
 
 def test_ray_backend_gives_the_process_pool_result(tmp_path):
     homes = [_make_home(tmp_path / b, n=2) for b in ("proc", "ray")]
-    params = {"category": "hammer", "grasps_per_instance": 1}
-    results = []
+    params = {"category": "hammer", "per_part": 3}
+    results, templates = [], []
     for home, settings in zip(homes, (jobs.JobSettings(workers=2),
                                       jobs.JobSettings(workers=2, backend="ray")), strict=True):
-        job_id = jobs.create_job(home, "weights_fit", params)
+        with open_store(home) as store:
+            store.set_weights([-1.0, 10.0, 1.0], fit_quality=0.5, n_samples=10)
+        job_id = jobs.create_job(home, "templates_build", params)
         st = jobs.run_job(home, job_id, settings=settings)
         assert st["status"] == "done"
         results.append(st["result"])
+        with open_store(home) as store:
+            templates.append([(t.part_name, t.transferability, t.part_touch)
+                              for t in store.query_templates(category="hammer")])
     assert results[0] == results[1]
-    assert results[0]["n_samples"] == 4  # 2 parts x 2 instances x 1 grasp
+    assert templates[0] == templates[1]
+    assert results[0]["templates"] == len(templates[0]) >= 1
