@@ -97,13 +97,14 @@ def main() -> None:
         return "  n/a" if x is None else f"{100 * x:5.1f}"
 
     print(f"{'category':<13} {'part':<13} {'inst':>4} {'tpl/fold':>8} {'all %':>6} "
-          f"{'top5 %':>6} {'opt5 %':>6} {'rho':>6}")
+          f"{'top5 %':>6} {'opt5 %':>6} {'rho':>6} {'touch %':>7} {'rej':>4}")
     for p in s["parts"]:
         rho = p.get("spearman_T_success")
         print(f"{p['category']:<13} {p['part']:<13} {p['instances']:>4} "
               f"{p['templates_per_fold']:>8.1f} {pct(p['success_all']):>6} "
               f"{pct(p['success_top5']):>6} {pct(p['success_top5_optimised']):>6} "
-              f"{'n/a' if rho is None else f'{rho:.3f}':>6}")
+              f"{'n/a' if rho is None else f'{rho:.3f}':>6} {pct(p.get('part_touch')):>7} "
+              f"{p.get('rejected_off_part', 0):>4.1f}")
     for name, group in [*s["categories"].items(), ("ALL", s["overall"])]:
         curve = " ".join(f"{v * 100:.0f}" for v in group["curve"])
         print(f"Fig. 7 {name:<13} top {s['percentages']} %: {curve}; "

@@ -238,6 +238,10 @@ def optimise_part_unit(instances: Sequence[PartInstance], hand: HandDescriptor |
                        sims: SimCache | None = None) -> dict:
     """Optimise each fold's top templates and apply them to the left-out object.
 
+    The optimised pose replaces the planned one only if it stays on the part
+    over the objective's instances (:func:`planner.templates.on_its_part`), as
+    in a template build.
+
     Args:
         instances: the part's m instances.
         hand: the hand.
@@ -246,10 +250,6 @@ def optimise_part_unit(instances: Sequence[PartInstance], hand: HandDescriptor |
         w: (3,) weights.
         seed: seed of the objective's instance choice.
         settings: evaluation settings.
-
-    The optimised pose replaces the planned one only if it stays on the part
-    over the objective's instances (:func:`planner.templates.on_its_part`), as
-    in a template build.
 
     Returns:
         JSON-able ``{"success": [[bool per top template] per fold], "part_touch":
