@@ -10,9 +10,12 @@ import time
 import numpy as np
 import pytest
 
+from db import NotFound
 from db.store import open_store
 from planner.dataset import generate_object
+from planner.transferability import MIN_FIT_GRASPS
 from server import cli, jobs, pipeline
+from tests.planner.bars import ringed_bar
 
 
 def _make_home(path, n=3):
@@ -28,8 +31,9 @@ def uninterrupted(tmp_path_factory):
     """The CLI's evaluation of 3 hammers run to the end in one process."""
     home = _make_home(tmp_path_factory.mktemp("full"))
     out = home / "ev.json"
+    # 3 hammers x 2 parts x 4 grasps: enough for the pool's weights fit (MIN_FIT_GRASPS)
     rc = cli.main(["--home", str(home), "evaluate", "--category", "hammer", "--json", str(out),
-                   "--report", str(home / "rep"), "--grasps-per-instance", "1",
+                   "--report", str(home / "rep"), "--grasps-per-instance", "4",
                    "--workers", "0"])
     assert rc == 0
     return home, json.loads(out.read_text())
@@ -54,14 +58,15 @@ def test_evaluate_cli_writes_json_and_report(uninterrupted):
         assert len(store.list_evaluations(kind="leave_one_out")) == 1
         w = store.get_weights("hammer")
         assert w.category == "hammer"
-        assert w.n_samples == 6 and len(w.data["q"]) == 6  # fitted on the pool, data kept
+        assert w.n_samples == len(w.data["q"]) >= MIN_FIT_GRASPS  # fitted on the pool, kept
+        assert len(w.data["interval"]) == 3
         np.testing.assert_allclose(w.w, s["weights"]["w"])
 
 
 def test_killed_job_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted):
     _, expected = uninterrupted
     home = _make_home(tmp_path / "killed")
-    params = {"category": "hammer", "grasps_per_instance": 1, "seed": 0,
+    params = {"category": "hammer", "grasps_per_instance": 4, "seed": 0,
               "labels": "ground-truth", "hand": "panda"}
     job_id = jobs.create_job(home, "evaluate", params)
     proc = jobs.spawn(home, job_id)
@@ -114,6 +119,63 @@ def test_templates_build_stores_ordered_templates_and_replaces_them(tmp_path):
             assert t.optimised and t.seed == 0 and t.functional_label == "handle"
             assert t.transferability == pytest.approx(-t.q0 + 10 * t.q1 + t.q2)
             np.testing.assert_array_equal(t.T_part_tcp[:3, :3], t.T_part_tcp_initial[:3, :3])
+
+
+def test_templates_build_rejects_candidates_that_land_on_another_part(tmp_path, capsys):
+    # Two "hammers" of one bar: the head is the middle 6 cm of one and the two 3 cm
+    # ends of the other, both centred on z = 0.15 (same part frame). Every head
+    # grasp of one lands, in force closure, on the other's handle.
+    bar = ringed_bar()
+    z = bar.triangles_center[:, 2]
+    heads = {"bar_middle": np.abs(z - 0.15) < 0.03, "bar_ends": (z < 0.03) | (z > 0.27)}
+    with open_store(tmp_path) as store:
+        pipeline.ensure_categories(store)
+        pipeline.ensure_hands(store)
+        store.add_objects([dict(name=name, category="hammer", vertices=bar.vertices,
+                                faces=bar.faces, source="generated",
+                                gt_face_part=np.where(head, 0, 1),
+                                gt_part_names=["head", "handle"]) for name, head in heads.items()])
+        store.set_weights([-1.0, 1.0, 1.0], fit_quality=0.5, n_samples=10)
+    job_id = jobs.create_job(tmp_path, "templates_build", {"category": "hammer", "per_part": 3})
+    r = jobs.run_job(tmp_path, job_id, settings=jobs.JobSettings(workers=0))["result"]
+    assert r["per_part"]["head"] == 0 and r["rejected_off_part"]["head"] >= 1
+    with open_store(tmp_path) as store:
+        rows = store.query_templates(category="hammer")
+        assert len(rows) == r["templates"] == r["per_part"]["handle"]
+        assert all(t.part_touch >= 0.5 for t in rows)  # measured, stored, read back
+    assert cli.main(["--home", str(tmp_path), "templates", "list", "--category", "hammer"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[-2:] == ["touch", "opt"]
+    assert [float(x.split()[-2]) for x in lines[1:]] == [
+        pytest.approx(t.part_touch, abs=0.005) for t in rows]
+
+
+def test_a_weights_fit_on_too_few_grasps_is_refused_in_one_line(tmp_path, capsys):
+    home = _make_home(tmp_path / "few", n=2)  # 2 parts x 2 hammers x 2 grasps = 8 at most
+    assert cli.main(["--home", str(home), "weights", "fit", "--workers", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"partgrasp: error: the weights fit needs at least {MIN_FIT_GRASPS} grasps "
+                   "(MIN_FIT_GRASPS) and 'all' gives at most 8 (4 part instances x 2 grasps): "
+                   "raise --grasps-per-instance or label more objects"]
+    with open_store(home) as store:
+        with pytest.raises(NotFound):
+            store.get_weights()
+
+
+def test_weights_fit_prints_the_weights_with_their_intervals(tmp_path, capsys):
+    home = _make_home(tmp_path / "fit", n=2)
+    assert cli.main(["--home", str(home), "weights", "fit", "--workers", "0",
+                     "--grasps-per-instance", "6"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    with open_store(home) as store:
+        w = store.get_weights()
+    fit = w.data
+    assert fit["n_samples"] == w.n_samples >= MIN_FIT_GRASPS and len(fit["q"]) == w.n_samples
+    assert fit["transfers"] == w.n_samples  # two instances per part: one transfer each
+    assert out[1].startswith(f"95 % bootstrap intervals ({fit['resamples']} resamples, seed 0)")
+    for line, x, (lo, hi) in zip(out[2:5], w.w, fit["interval"], strict=True):
+        assert line.split()[-3:] == [f"{x:+.4f}", f"[{lo:+.4f},", f"{hi:+.4f}]"]
+        assert lo <= x <= hi
 
 
 def test_templates_build_without_weights_and_too_few_candidates_fails(tmp_path):
@@ -172,13 +234,19 @@ def test_a_negative_worker_count_is_refused_before_any_job_is_recorded(tmp_path,
 
 def test_ray_backend_gives_the_process_pool_result(tmp_path):
     homes = [_make_home(tmp_path / b, n=2) for b in ("proc", "ray")]
-    params = {"category": "hammer", "grasps_per_instance": 1}
-    results = []
+    params = {"category": "hammer", "per_part": 3}
+    results, templates = [], []
     for home, settings in zip(homes, (jobs.JobSettings(workers=2),
                                       jobs.JobSettings(workers=2, backend="ray")), strict=True):
-        job_id = jobs.create_job(home, "weights_fit", params)
+        with open_store(home) as store:
+            store.set_weights([-1.0, 10.0, 1.0], fit_quality=0.5, n_samples=10)
+        job_id = jobs.create_job(home, "templates_build", params)
         st = jobs.run_job(home, job_id, settings=settings)
         assert st["status"] == "done"
         results.append(st["result"])
+        with open_store(home) as store:
+            templates.append([(t.part_name, t.transferability, t.part_touch)
+                              for t in store.query_templates(category="hammer")])
     assert results[0] == results[1]
-    assert results[0]["n_samples"] == 4  # 2 parts x 2 instances x 1 grasp
+    assert templates[0] == templates[1]
+    assert results[0]["templates"] == len(templates[0]) >= 1
