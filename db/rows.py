@@ -28,11 +28,17 @@ class NotFound(KeyError):
 
 
 class VersionConflict(Exception):
-    """Another tutor saved the row in between; ``current_version`` is the stored one."""
+    """Another tutor saved the row in between; ``current_version`` is the stored one.
 
-    def __init__(self, message: str, *, current_version: int) -> None:
+    For labels, ``current_segmentation_id`` is the object's current
+    segmentation (None when the conflict is about another row).
+    """
+
+    def __init__(self, message: str, *, current_version: int,
+                 current_segmentation_id: int | None = None) -> None:
         super().__init__(message)
         self.current_version = current_version
+        self.current_segmentation_id = current_segmentation_id
 
 
 class _ArrayRowEq:

@@ -543,12 +543,15 @@ class Store:
                     raise ValueError("sdf must be finite")
                 sdf_blob = codec.float64_to_blob(s)
             now = self._now()
+            # The labels' version continues above every version of the object's other
+            # segmentations, so a version read from one of them never matches this one.
             cur = self._exec(
                 "INSERT INTO segmentations(object_id, mode, params, n_faces, n_segments,"
-                " face_segment, face_sdf, created_at, updated_at)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                " face_segment, face_sdf, version, created_at, updated_at)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(version), 0) + 1"
+                " FROM segmentations WHERE object_id = ?), ?, ?)",
                 (obj.id, mode, codec.to_json(codec.as_mapping(params)), obj.n_faces, n_segments,
-                 codec.int32_to_blob(seg), sdf_blob, now, now),
+                 codec.int32_to_blob(seg), sdf_blob, obj.id, now, now),
             )
             seg_id = int(cur.lastrowid)
             if parts is not None:
@@ -617,6 +620,7 @@ class Store:
             f"{what} {row_id} is at version {r['version']}, not {expected}: "
             "someone saved in between; reload and re-apply",
             current_version=int(r["version"]),
+            current_segmentation_id=int(row_id) if table == "segmentations" else None,
         )
 
     # ------------------------------------------------------------------- parts
@@ -666,6 +670,40 @@ class Store:
                 int(segmentation_id), seg["object_id"], seg["category"], seg["n_segments"], parts
             )
             return int(expected_version) + 1
+
+    def update_current_parts(
+        self,
+        object_id: int,
+        parts: Iterable[Mapping[str, Any] | PartRow],
+        *,
+        expected_version: int,
+        segmentation_id: int | None = None,
+    ) -> SegmentationRow:
+        """Replace the labels of the object's current segmentation; return it as saved.
+
+        ``segmentation_id`` is the segmentation the labels were read from: if
+        the object was re-segmented since, ``VersionConflict`` names the
+        current segmentation and its version, and nothing changes. Without it
+        only the version is compared, which is enough for segmentations stored
+        by this code (their versions continue above those of the object's
+        earlier segmentations, see ``add_segmentation``). The current
+        segmentation is read and updated in one transaction, so a concurrent
+        re-segmentation cannot slip in between. ``NotFound`` for an unknown or
+        unsegmented object; otherwise as ``update_parts``.
+        """
+        with self.transaction():
+            obj = self.get_object(object_id)
+            current = obj.current_segmentation_id
+            if current is None:
+                raise NotFound(f"object {obj.id} is not segmented yet")
+            if segmentation_id is not None and int(segmentation_id) != current:
+                seg = self.get_segmentation(current)
+                raise VersionConflict(
+                    f"object {obj.id} was re-segmented: its current segmentation is {current} "
+                    f"(labels version {seg.version}), not {segmentation_id}; reload and re-apply",
+                    current_version=seg.version, current_segmentation_id=current)
+            self.update_parts(current, parts, expected_version=expected_version)
+            return self.get_segmentation(current)
 
     def _insert_parts(
         self,

@@ -9,10 +9,11 @@ Routes
 
 Errors
     Store and core errors become status codes in one place (here):
-    ``NotFound`` 404, ``VersionConflict`` 409 with ``current_version``,
-    ``AlreadyExists`` 409, ``ValueError`` (bad input, e.g. a malformed mesh)
-    422, an oversized body 413. Every error body is ``{"detail": ...}``.
-    Each write is one store transaction, so a refused request stores nothing.
+    ``NotFound`` 404, ``VersionConflict`` 409 with ``current_version`` (and
+    ``current_segmentation_id`` for labels), ``AlreadyExists`` 409,
+    ``ValueError`` (bad input, e.g. a malformed mesh) 422, an oversized body
+    413. Every error body is ``{"detail": ...}``. Each write is one store
+    transaction, so a refused request stores nothing.
 """
 
 from __future__ import annotations
@@ -227,6 +228,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             body = {"detail": _message(exc)}
             if isinstance(exc, VersionConflict):
                 body["current_version"] = exc.current_version
+                if exc.current_segmentation_id is not None:
+                    body["current_segmentation_id"] = exc.current_segmentation_id
             return JSONResponse(body, status_code=status)
         return handle
 

@@ -16,7 +16,7 @@ import math
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
 
 from planner.geometry import GeometryTolerances, is_rotation, matrix_from_pose, normalize_quat
 
@@ -118,10 +118,14 @@ class ErrorOut(BaseModel):
 
 
 class ConflictOut(BaseModel):
-    """409: someone saved in between (``current_version`` is the stored one), or a duplicate."""
+    """409: someone saved in between (``current_version`` is the stored one), or a duplicate.
+
+    For labels, ``current_segmentation_id`` is the object's current segmentation.
+    """
 
     detail: str
     current_version: int | None = None
+    current_segmentation_id: int | None = None
 
 
 # -- categories and hands -----------------------------------------------------
@@ -288,9 +292,20 @@ class PartIn(_Model):
 
 
 class PartsUpdate(_Model):
-    """New labels for an object's current segmentation, with the version they were read at."""
+    """New labels for an object's current segmentation, with the version they were read at.
 
-    version: int = Field(ge=1, le=2**31)
+    Send back ``segmentation_id`` and ``version`` as ``GET .../parts`` gave them:
+    a save against another segmentation (the object was re-segmented) or an
+    older version gets 409 with the current ones. ``segmentation_id`` may be
+    left out (older clients): the version alone is then compared, and a new
+    segmentation's versions start above those of the object's earlier ones, so
+    a version read from an earlier segmentation still conflicts.
+    """
+
+    version: StrictInt = Field(ge=1, le=2**31)
+    segmentation_id: StrictInt | None = Field(
+        default=None, ge=1, le=2**62, description="the segmentation the labels were read "
+        "from (GET .../parts gives it); recommended")
     parts: list[PartIn] = Field(max_length=64)
 
 

@@ -139,10 +139,11 @@ def get_parts(object_id: ObjectId, store: StoreDep, _: Robot) -> PartsOut:
 @router.put("/{object_id}/parts", response_model=PartsOut,
             responses={**_NOT_FOUND, 409: {"model": ConflictOut}, 422: {"model": ErrorOut}})
 def update_parts(object_id: ObjectId, body: PartsUpdate, store: StoreDep, _: Tutor) -> PartsOut:
-    """Replace the labels; a stale ``version`` gets 409 with the current one."""
-    seg = _current(store, object_id)
-    store.update_parts(seg.id, [p.to_store() for p in body.parts], expected_version=body.version)
-    seg = store.get_segmentation(seg.id)
+    """Replace the labels; a stale ``version`` or another ``segmentation_id`` gets 409 with
+    the current ones."""
+    seg = store.update_current_parts(object_id, [p.to_store() for p in body.parts],
+                                     expected_version=body.version,
+                                     segmentation_id=body.segmentation_id)
     return parts_out(object_id, seg, store.list_parts(seg.id))
 
 

@@ -743,3 +743,38 @@ def test_counts_follow_the_rows(tmp_path):
         counts = store.counts()
     assert counts["categories"] == len(CATEGORIES)
     assert counts["objects"] == 1 and counts["meshes"] == 1 and counts["grasps"] == 0
+
+
+def test_a_new_segmentation_continues_the_versions_of_the_earlier_ones(store, rng):
+    oid = add_hammer(store, rng)
+    first = segment_hammer(store, oid, rng)
+    store.update_parts(first, [{"name": "handle", "segment_ids": [0]}], expected_version=1)
+    second = segment_hammer(store, oid, rng)
+    assert store.get_segmentation(first).version == 2
+    assert store.get_segmentation(second).version == 3  # never 1 again for this object
+    other = add_hammer(store, rng, name="hammer_001")
+    assert store.get_segmentation(segment_hammer(store, other, rng)).version == 1
+
+
+def test_labels_saved_against_an_earlier_segmentation_conflict(store, rng):
+    """A tutor who read segmentation 1 at version 1 cannot overwrite the re-segmentation's
+    labels, whether the save names the segmentation or (an older client) only the version."""
+    oid = add_hammer(store, rng)
+    first = segment_hammer(store, oid, rng)
+    second = segment_hammer(store, oid, rng)  # parts: head and handle, version 2
+    before = [(p.name, p.segment_ids) for p in store.list_parts(second)]
+    stale = [{"name": "handle", "segment_ids": [0, 1]}]
+    with pytest.raises(VersionConflict) as err:
+        store.update_current_parts(oid, stale, expected_version=1, segmentation_id=first)
+    assert (err.value.current_segmentation_id, err.value.current_version) == (second, 2)
+    with pytest.raises(VersionConflict) as err:
+        store.update_current_parts(oid, stale, expected_version=1)
+    assert (err.value.current_segmentation_id, err.value.current_version) == (second, 2)
+    assert [(p.name, p.segment_ids) for p in store.list_parts(second)] == before
+    assert store.get_segmentation(first).version == 1  # the old one untouched too
+    saved = store.update_current_parts(oid, stale, expected_version=2, segmentation_id=second)
+    assert (saved.id, saved.version) == (second, 3)
+    assert [(p.name, p.segment_ids) for p in store.list_parts(second)] == [("handle", (0, 1))]
+    with pytest.raises(NotFound, match="not segmented"):
+        store.update_current_parts(add_hammer(store, rng, name="bare"), stale,
+                                   expected_version=1)

@@ -140,3 +140,41 @@ def test_face_limit_applies(tmp_path):
                         files={"file": ("box.ply", box_ply())}, data={"category": "mug"})
         assert r.status_code == 422 and "12 faces" in r.json()["detail"], r.text
         assert store.counts()["objects"] == 0
+
+
+def test_a_save_read_before_a_resegmentation_gets_409_and_the_new_labels_stay(api):
+    """The tester's lost label: labels read from segmentation 1 at version 1, then the object
+    is re-segmented (with a head part); the stale save must not drop the head."""
+    oid, first = _segmented(api)
+    url = f"/api/v1/objects/{oid}/parts"
+    read = api.get(url).json()
+    assert (read["segmentation_id"], read["version"]) == (first, 1)
+    second = api.store.add_segmentation(
+        oid, segment=np.repeat([0, 1, 2], 4), sdf=None, params={}, mode="test",
+        parts=[{"name": "handle", "segment_ids": [0]}, {"name": "shaft", "segment_ids": [1, 2]}])
+    new = api.get(url).json()
+    assert new["segmentation_id"] == second and new["version"] == 2  # not 1 again
+    stale = {"version": 1, "parts": [{"name": "handle", "segment_ids": [0, 1, 2]}]}
+    for body in (stale, {**stale, "segmentation_id": first}):  # an old client, a new one
+        r = api.put(url, "tutor", json=body)
+        assert r.status_code == 409, r.text
+        assert (r.json()["current_segmentation_id"], r.json()["current_version"]) == (second, 2)
+    assert api.get(url).json() == new  # the shaft label is still there
+    r = api.put(url, "tutor", json={**stale, "segmentation_id": first, "version": 2})
+    assert r.status_code == 409 and r.json()["current_segmentation_id"] == second
+    r = api.put(url, "tutor", json={**stale, "segmentation_id": second, "version": 2})
+    assert r.status_code == 200, r.text
+    assert (r.json()["segmentation_id"], r.json()["version"]) == (second, 3)
+    assert api.store.check() == []
+
+
+def test_versions_and_segmentation_ids_must_be_json_integers(api):
+    oid, seg_id = _segmented(api)
+    url = f"/api/v1/objects/{oid}/parts"
+    parts = [{"name": "handle", "segment_ids": [0]}]
+    for body in ({"version": "1", "parts": parts}, {"version": 1.0, "parts": parts},
+                 {"version": True, "parts": parts},
+                 {"version": 1, "segmentation_id": str(seg_id), "parts": parts}):
+        r = api.put(url, "tutor", json=body)
+        assert r.status_code == 422, (body, r.text)
+    assert api.get(url).json()["version"] == 1  # nothing saved
