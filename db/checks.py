@@ -21,17 +21,35 @@ _LABELS_SQL = "(" + ", ".join(f"'{label}'" for label in FUNCTIONAL_LABELS) + ")"
 
 
 def check_connection(conn: sqlite3.Connection) -> list[str]:
-    """Run every check on ``conn`` and return the problems found."""
+    """Run every check on ``conn`` and return the problems found.
+
+    A check that cannot read its tables (a damaged page, a truncated file)
+    becomes one problem naming the check and SQLite's error; the other checks
+    still run, so the list shows all the damage that can be seen.
+    """
     problems: list[str] = []
     for check in _CHECKS:
-        problems.extend(check(conn))
+        found: list[str] = []
+        try:
+            for problem in check(conn):
+                found.append(problem)
+        except sqlite3.DatabaseError as exc:
+            found.append(f"{check.__name__.lstrip('_')} check: SQLite could not read the "
+                         f"data ({exc})")
+        except (ValueError, TypeError) as exc:  # bytes SQLite returned but nothing can decode
+            found.append(f"{check.__name__.lstrip('_')} check: undecodable data "
+                         f"({type(exc).__name__}: {exc})")
+        problems.extend(found)
     return problems
 
 
-def _sqlite(conn: sqlite3.Connection) -> Iterable[str]:
+def _integrity(conn: sqlite3.Connection) -> Iterable[str]:
     for (msg,) in conn.execute("PRAGMA integrity_check").fetchall():
         if msg != "ok":
             yield f"integrity_check: {msg}"
+
+
+def _foreign_keys(conn: sqlite3.Connection) -> Iterable[str]:
     for table, rowid, parent, fkid in conn.execute("PRAGMA foreign_key_check").fetchall():
         yield f"{table} row {rowid}: foreign key {fkid} refers to a missing {parent} row"
 
@@ -261,5 +279,6 @@ def _is_str_list(text: str) -> bool:
 
 
 _CHECKS: tuple[Callable[[sqlite3.Connection], Iterable[str]], ...] = (
-    _sqlite, _blob_types, _meshes, _objects, _segmentations, _parts, _grasps, _templates, _service,
+    _integrity, _foreign_keys, _blob_types, _meshes, _objects, _segmentations, _parts, _grasps,
+    _templates, _service,
 )

@@ -53,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from db import codec, migrate
+from db import codec, faults, migrate
 from db.rows import (
     API_ROLES,
     JOB_STATUSES,
@@ -101,7 +101,7 @@ def open_store(home: str | Path | None = None) -> Store:
     ``home`` defaults to ``default_home()``.
     """
     folder = Path(home).expanduser() if home is not None else default_home()
-    folder.mkdir(parents=True, exist_ok=True)
+    folder.mkdir(parents=True, exist_ok=True, mode=0o700)  # the mode applies if it is new
     return Store(folder / DB_FILENAME)
 
 
@@ -146,6 +146,7 @@ class Store:
         self._clock = clock
         self._lock = threading.RLock()
         self._savepoints = 0
+        _create_private(self.path)
         self._conn = sqlite3.connect(
             str(self.path), isolation_level=None, check_same_thread=False, timeout=busy_timeout_s
         )
@@ -157,6 +158,14 @@ class Store:
                 logger.warning("journal_mode is %s, not WAL, for %s", mode, self.path)
             self._conn.execute("PRAGMA synchronous = NORMAL")
             migrate.migrate(self._conn)
+        except sqlite3.DatabaseError as exc:
+            self._conn.close()
+            fault = faults.classify(exc)
+            if fault is not None and fault.kind == "damaged":
+                raise faults.StoreDamaged(
+                    f"{self.path} cannot be read: {exc} (not a PartGrasp database, or damaged; "
+                    "partgrasp db check lists the damage)") from None
+            raise
         except BaseException:
             self._conn.close()
             raise
@@ -236,8 +245,9 @@ class Store:
                 try:
                     yield self
                 except BaseException:
-                    self._conn.execute(f"ROLLBACK TO {name}")
-                    self._conn.execute(f"RELEASE {name}")
+                    if self._conn.in_transaction:  # see below: SQLite may have rolled back
+                        self._conn.execute(f"ROLLBACK TO {name}")
+                        self._conn.execute(f"RELEASE {name}")
                     raise
                 else:
                     self._conn.execute(f"RELEASE {name}")
@@ -248,10 +258,18 @@ class Store:
                 try:
                     yield self
                 except BaseException:
-                    self._conn.execute("ROLLBACK")
+                    # After SQLITE_FULL, IOERR, NOMEM or BUSY SQLite may already have rolled
+                    # the whole transaction back; a second ROLLBACK would raise and hide why.
+                    if self._conn.in_transaction:
+                        self._conn.execute("ROLLBACK")
                     raise
                 else:
-                    self._conn.execute("COMMIT")
+                    try:
+                        self._conn.execute("COMMIT")
+                    except BaseException:  # e.g. the disk filled while the WAL was written
+                        if self._conn.in_transaction:  # never leave it open for later calls
+                            self._conn.execute("ROLLBACK")
+                        raise
 
     def _all(self, sql: str, params: Sequence[Any] = ()) -> list[sqlite3.Row]:
         with self._lock:
@@ -475,12 +493,19 @@ class Store:
     def object_mesh_bytes(self, object_id: int) -> bytes:
         """The stored binary PLY of the object's mesh (e.g. to serve it as a file)."""
         r = self._one(
-            "SELECT m.data FROM objects o JOIN meshes m ON m.sha256 = o.mesh_sha256"
+            "SELECT m.data, o.mesh_sha256 FROM objects o JOIN meshes m"
+            " ON m.sha256 = o.mesh_sha256"
             " WHERE o.id = ?", (int(object_id),),
         )
         if r is None:
             raise NotFound(f"no object with id {object_id}")
-        return bytes(r["data"])
+        data = bytes(r["data"])
+        # ~1 ms per MB: cheap beside decoding, and damaged geometry is never handed out
+        if codec.sha256_hex(data) != r["mesh_sha256"]:
+            raise faults.StoreDamaged(
+                f"the stored mesh of object {object_id} does not match its sha256 "
+                f"{r['mesh_sha256'][:12]}: the store is damaged (partgrasp db check lists it)")
+        return data
 
     def delete_object(self, object_id: int) -> None:
         """Delete an object with its segmentations, parts and grasps.
@@ -1287,6 +1312,25 @@ class Store:
 
 
 # ------------------------------------------------------------------ helpers
+
+
+def _create_private(path: Path) -> None:
+    """Create a missing database file readable by its owner only (0600).
+
+    SQLite creates the ``-wal`` and ``-shm`` files with the database file's
+    mode, so they are private too. An existing file keeps its mode (logged if
+    others may read it).
+    """
+    if str(path) == ":memory:" or str(path).startswith("file:"):
+        return
+    try:
+        os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+    except FileExistsError:
+        if path.stat().st_mode & 0o077:
+            logger.info("%s may be read by other users (mode %o); chmod 600 it",
+                           path, path.stat().st_mode & 0o777)
+    except OSError:  # e.g. a missing folder: sqlite3.connect reports it
+        pass
 
 
 def _filters(*pairs: tuple[str, Any]) -> tuple[str, list[Any]]:

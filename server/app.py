@@ -12,8 +12,11 @@ Errors
     ``NotFound`` 404, ``VersionConflict`` 409 with ``current_version`` (and
     ``current_segmentation_id`` for labels), ``AlreadyExists`` 409,
     ``ValueError`` (bad input, e.g. a malformed mesh) 422, an oversized body
-    413. Every error body is ``{"detail": ...}``. Each write is one store
-    transaction, so a refused request stores nothing.
+    413. Storage faults (:mod:`db.faults`): a damaged store 500,
+    a full disk, a read-only file or a lock held too long 503; anything else
+    unhandled 500. Every error body is JSON ``{"detail": ...}``, with long
+    messages and echoed inputs cut to a few hundred characters. Each write is
+    one store transaction, so a refused request stores nothing.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import html
 import json
 import logging
 import math
+import sqlite3
 import threading
 import time
 from contextlib import asynccontextmanager
@@ -32,9 +36,12 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
+from starlette.requests import ClientDisconnect
 
-from db import AlreadyExists, NotFound, Store, VersionConflict
+from db import AlreadyExists, NotFound, Store, StoreDamaged, VersionConflict
+from db.faults import classify
 from server.api.deps import PayloadTooLarge, Unavailable
+from server.health import HealthCheck
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -181,20 +188,54 @@ def _json_safe(value):
     return value
 
 
+MAX_DETAIL_CHARS = 1000
+"""Longest error message in a response (a message quoting a huge input is cut)."""
+MAX_INPUT_CHARS = 200
+"""Longest echo of an invalid input in a 422 body."""
+MAX_ERRORS = 20
+"""Most validation errors listed in a 422 body (a cloud of bad points has one per point)."""
+
+
 def _message(exc: BaseException) -> str:
     # KeyError (NotFound) quotes its message; the others print as they are.
     if isinstance(exc, KeyError) and exc.args:
-        return str(exc.args[0])
-    return str(exc)
+        return _cut(str(exc.args[0]), MAX_DETAIL_CHARS)
+    return _cut(str(exc), MAX_DETAIL_CHARS)
+
+
+def _cut(text: str, limit: int) -> str:
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}... ({len(text) - limit} more characters)"
+
+
+def _short_input(value):
+    """An invalid input as a 422 echoes it: as it is when small, else the start of its JSON."""
+    text = json.dumps(value, default=str)
+    if len(text) <= MAX_INPUT_CHARS:
+        return value
+    return _cut(text, MAX_INPUT_CHARS)
+
+
+_FAULT_STATUS = {"damaged": 500, "full": 503, "readonly": 503, "io": 503, "busy": 503}
+_FAULT_TEXT = {
+    "damaged": "the store is damaged ({}); run partgrasp db check",
+    "full": "the store cannot be written: {}",
+    "readonly": "the store cannot be written: {}",
+    "io": "the store could not be read or written: {}",
+    "busy": "the store is locked by another writer: {}; retry shortly",
+}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The PartGrasp REST application for ``settings`` (default: from the environment)."""
     from server.api import api_router
+    from server.api.models import ErrorOut
     from server.api.templates import PageCache
 
     settings = settings if settings is not None else Settings()
     holder = _StoreHolder(settings)
+    health_check = HealthCheck(holder, settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -202,6 +243,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            health_check.close()
             holder.close()
 
     app = FastAPI(
@@ -219,6 +261,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = holder
     app.state.ui_url = None  # set by server.serve when the labelling UI runs
     app.state.template_pages = PageCache()
+    app.state.health = health_check
     app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes)
     if settings.server_timing:
         app.add_middleware(ServerTiming)  # outermost of ours: BodyLimit's refusals count too
@@ -226,31 +269,68 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def handler(status: int):
         async def handle(request: Request, exc: Exception) -> JSONResponse:
             body = {"detail": _message(exc)}
+            headers = None
             if isinstance(exc, VersionConflict):
                 body["current_version"] = exc.current_version
                 if exc.current_segmentation_id is not None:
                     body["current_segmentation_id"] = exc.current_segmentation_id
-            return JSONResponse(body, status_code=status)
+            return JSONResponse(body, status_code=status, headers=headers)
         return handle
 
     for exc_type, status in ((NotFound, 404), (VersionConflict, 409), (AlreadyExists, 409),
-                             (PayloadTooLarge, 413), (ValueError, 422), (Unavailable, 503)):
+                             (PayloadTooLarge, 413), (ValueError, 422),
+                             (Unavailable, 503)):
         app.add_exception_handler(exc_type, handler(status))
 
     async def invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:
-        # the default handler fails on NaN inputs (not JSON): echo them as strings
-        return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))},
-                            status_code=422)
+        # the default handler fails on NaN inputs (not JSON): echo them as strings, and
+        # only the start of a large one (a 12 MB cloud is not sent back)
+        errors = list(exc.errors())
+        more = len(errors) - MAX_ERRORS
+        errors = _json_safe(jsonable_encoder(errors[:MAX_ERRORS]))
+        if more > 0:
+            errors.append({"type": "truncated", "loc": [], "msg": f"{more} more errors not shown"})
+        for e in errors:
+            if isinstance(e, dict) and "input" in e:
+                e["input"] = _short_input(e["input"])
+            if isinstance(e, dict) and isinstance(e.get("msg"), str):
+                e["msg"] = _cut(e["msg"], MAX_DETAIL_CHARS)
+        return JSONResponse({"detail": errors}, status_code=422)
+
+    async def store_fault(request: Request, exc: Exception) -> JSONResponse:
+        fault = classify(exc)
+        log.error("%s %s: store fault (%s): %s", request.method, request.url.path,
+                  fault.kind, fault.message)
+        store = holder()
+        health_check.recorded.record(fault, store.data_version()[0])
+        status = _FAULT_STATUS.get(fault.kind, 500)
+        detail = _FAULT_TEXT.get(fault.kind, "the store failed: {}").format(fault.message)
+        headers = {"Retry-After": "5"} if status == 503 else None
+        return JSONResponse({"detail": _cut(detail, MAX_DETAIL_CHARS)}, status_code=status,
+                            headers=headers)
+
+    async def client_gone(request: Request, exc: Exception) -> Response:
+        return Response(status_code=400)  # nobody reads it: the client hung up mid-request
+
+    async def unhandled(request: Request, exc: Exception) -> JSONResponse:
+        # the traceback goes to the log (Starlette re-raises after this answer)
+        return JSONResponse({"detail": f"internal error ({type(exc).__name__}); the server log "
+                                       "has the details"}, status_code=500)
 
     app.add_exception_handler(RequestValidationError, invalid_request)
+    app.add_exception_handler(sqlite3.Error, store_fault)
+    app.add_exception_handler(StoreDamaged, store_fault)
+    app.add_exception_handler(ClientDisconnect, client_gone)
+    app.add_exception_handler(Exception, unhandled)
     app.include_router(api_router())
 
-    @app.get("/health", tags=["health"])
-    def health() -> dict:
-        """Liveness: the store answers; its schema version and whether the UI runs."""
-        store = holder()
-        return {"status": "ok", "api_version": API_VERSION,
-                "schema_version": store.schema_version, "ui": app.state.ui_url is not None}
+    @app.get("/health", tags=["health"], responses={503: {"model": ErrorOut}})
+    async def health() -> JSONResponse:
+        """Whether the store can be read and written (503 with the reason if not); its schema
+        version and whether the UI runs. Answered even when heavy requests fill the server."""
+        status, body = await health_check.answer()
+        body = {**body, "api_version": API_VERSION, "ui": app.state.ui_url is not None}
+        return JSONResponse(body, status_code=status)
 
     @app.get("/", include_in_schema=False)
     def landing() -> FileResponse:
@@ -259,13 +339,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.mount("/assets", StaticFiles(directory=ASSETS), name="assets")
 
     @app.get("/ui", include_in_schema=False)
-    def ui(request: Request) -> Response:
+    def ui() -> Response:
         if app.state.ui_url is None:
             return HTMLResponse(_page("Labelling UI", "<p>The labelling UI is not running in "
                                       "this process; start it with <code>partgrasp serve</code>."
                                       "</p>"), status_code=503)
-        url = str(app.state.ui_url).replace("{host}", request.url.hostname or "127.0.0.1")
-        return RedirectResponse(url, status_code=307)
+        # the address serve configured, never one built from the request's Host header
+        return RedirectResponse(str(app.state.ui_url), status_code=307)
 
     @app.get("/reports/{path:path}", include_in_schema=False)
     def reports(path: str) -> Response:

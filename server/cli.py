@@ -7,7 +7,8 @@ imported inside the command functions so that ``partgrasp --help`` answers at
 once.
 
 Every command exits 0 on success, 2 on bad input (with a one-line message on
-stderr, and nothing stored) and 1 on an unexpected failure.
+stderr, and nothing stored) and 1 on an unexpected failure; a store that cannot
+be read or written (damaged, disk full, read-only, locked) is one line and 1.
 """
 
 from __future__ import annotations
@@ -93,6 +94,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if _is_user_error(exc):
             print(f"partgrasp: error: {_message(exc)}", file=sys.stderr)
             return 2
+        line = _store_fault(exc)
+        if line is not None:
+            print(f"partgrasp: error: {line}", file=sys.stderr)
+            return 1
         raise
 
 
@@ -100,6 +105,24 @@ def _is_user_error(exc: Exception) -> bool:
     from server.pipeline import USER_ERRORS
 
     return isinstance(exc, USER_ERRORS)
+
+
+def _store_fault(exc: Exception) -> str | None:
+    """One line for a damaged, full, read-only or locked store (exit 1); None for other errors."""
+    from db.faults import StoreDamaged, classify
+
+    fault = classify(exc)
+    if fault is None:
+        return None
+    if isinstance(exc, StoreDamaged):  # its message names the file and what to do
+        return fault.message
+    return {
+        "damaged": "the store cannot be read: {} (partgrasp db check lists the damage)",
+        "full": "the store cannot be written: {} (free some disk space)",
+        "readonly": "the store cannot be written: {} (check the data folder's permissions)",
+        "io": "the store could not be read or written: {}",
+        "busy": "the store is locked by another process: {} (try again)",
+    }.get(fault.kind, "the store failed: {}").format(fault.message)
 
 
 def _message(exc: Exception) -> str:

@@ -5,6 +5,9 @@ gracefully); the annotator UI runs on its own port with its own threads
 (``annotator.app.start_annotator``) and is stopped after the API has stopped.
 Both log the addresses they actually bound (port 0 means any free port).
 
+Before anything starts, the store must pass ``PRAGMA quick_check``
+(``Settings.check_db``; a damaged store is refused with one line).
+
 :class:`BackgroundServer` runs the API alone in a thread on loopback, for
 tests, benchmarks and examples.
 """
@@ -12,9 +15,11 @@ tests, benchmarks and examples.
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 from pathlib import Path
 
+from db.faults import StoreDamaged, quick_check
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -79,6 +84,22 @@ def _url(host: str, port: int) -> str:
     return f"http://{shown}:{port}/"
 
 
+def _public_host(host: str) -> str:
+    """The host to show (and redirect browsers to) for servers bound to ``host``."""
+    return socket.getfqdn() if host in ("", "0.0.0.0", "::") else host
+
+
+def check_store(settings: Settings) -> None:
+    """Refuse a store that fails ``PRAGMA quick_check`` (:class:`db.StoreDamaged`, one line)."""
+    path = store_file(settings)
+    problems = quick_check(path)
+    if problems:
+        more = f" and {len(problems) - 1} more" if len(problems) > 1 else ""
+        raise StoreDamaged(
+            f"{path} fails PRAGMA quick_check: {problems[0]}{more}; partgrasp db check lists "
+            "the damage (serve --skip-db-check serves it anyway)")
+
+
 def start_ui(settings: Settings):
     """Start the annotator UI on ``settings.ui_port``; None (logged) if it is not installed."""
     try:
@@ -91,14 +112,20 @@ def start_ui(settings: Settings):
 
 
 def serve(settings: Settings, *, ui: bool = True) -> None:
-    """Serve the API and (``ui``) the labelling UI until Ctrl-C; logs the real addresses."""
+    """Serve the API and (``ui``) the labelling UI until Ctrl-C; logs the real addresses.
+
+    Raises :class:`db.StoreDamaged` for a store failing ``quick_check`` (unless
+    ``settings.check_db`` is off), before the UI starts.
+    """
     from server.app import create_app
 
+    if settings.check_db:
+        check_store(settings)
     app = create_app(settings)
     app.state.store()  # create and migrate the store before the UI opens the same file
     handle = start_ui(settings) if ui else None
     if handle is not None:
-        app.state.ui_url = _url("{host}", int(handle.port))
+        app.state.ui_url = _url(_public_host(settings.host), int(handle.port))
         log.info("labelling UI on %s", _url(settings.host, int(handle.port)))
 
     def ready(port: int) -> None:

@@ -22,6 +22,11 @@ variable                       meaning                            default
                                for local experiments)
 ``PARTGRASP_SERVER_TIMING``    add a ``Server-Timing`` header     ``false``
                                (the app's own time per request)
+``PARTGRASP_MIN_FREE_BYTES``   free disk space under which        ``16777216`` (16 MiB)
+                               ``/health`` answers 503
+``PARTGRASP_CHECK_DB``         ``serve`` runs ``PRAGMA            ``true``
+                               quick_check`` first and refuses a
+                               damaged store
 =============================  =================================  ==========================
 """
 
@@ -62,6 +67,12 @@ class Settings(BaseSettings):
         description="answer every request with a Server-Timing header (app;dur=<ms>): the "
         "time from the request reaching the app to its response head (bench/api.py reads it)",
     )
+
+    min_free_bytes: int = Field(
+        default=16 * 2**20, ge=0,
+        description="free disk space of the data folder under which /health answers 503")
+    check_db: bool = Field(
+        default=True, description="serve: run PRAGMA quick_check first, refuse a damaged store")
 
     def resolved_home(self) -> Path:
         """The data folder: ``home`` if set, else the store's default (``$PARTGRASP_HOME``)."""

@@ -95,9 +95,15 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def cmd_db_check(args: argparse.Namespace) -> int:
-    with open_store(args) as store:
-        problems = store.check()
-        path = store.path
+    from db import DB_FILENAME, StoreDamaged
+    from db.store import default_home
+
+    path = (Path(args.home).expanduser() if args.home else default_home()) / DB_FILENAME
+    try:
+        with open_store(args) as store:
+            problems = store.check()
+    except StoreDamaged as exc:  # not a database at all, or its header is damaged
+        problems = [str(exc)]
     if problems:
         for p in problems:
             print(f"problem: {p}")
@@ -108,11 +114,12 @@ def cmd_db_check(args: argparse.Namespace) -> int:
 
 
 def cmd_db_info(args: argparse.Namespace) -> int:
-    with open_store(args) as store:
-        print(f"database: {store.path}")
-        print(f"schema version: {store.schema_version}")
-        for key, value in store.counts().items():
-            print(f"{key}: {value}")
+    with open_store(args) as store:  # read everything first: a damaged store is one line
+        path, version, counts = store.path, store.schema_version, store.counts()
+    print(f"database: {path}")
+    print(f"schema version: {version}")
+    for key, value in counts.items():
+        print(f"{key}: {value}")
     return 0
 
 

@@ -15,6 +15,9 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
     p.add_argument("--api-port", type=int, default=8000, help="REST API port (default 8000)")
     p.add_argument("--ui-port", type=int, default=8080, help="labelling UI port (default 8080)")
+    p.add_argument("--skip-db-check", action="store_true",
+                   help="serve even if the store fails PRAGMA quick_check (checked by default; "
+                        "PARTGRASP_CHECK_DB=false also skips it)")
 
 
 def server_settings(args: argparse.Namespace):
@@ -27,6 +30,8 @@ def server_settings(args: argparse.Namespace):
     overrides = {"host": args.host, "api_port": args.api_port, "ui_port": args.ui_port}
     if args.home is not None:
         overrides["home"] = Path(args.home)
+    if getattr(args, "skip_db_check", False):
+        overrides["check_db"] = False
     return Settings(**overrides)
 
 
