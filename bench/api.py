@@ -28,9 +28,18 @@ process doing 0.5 ms of CPU 100 times a second, timed the same way) shows
 what the machine's scheduling alone costs meanwhile. The goal is template
 queries p99 < 20 ms at 50 clients (open loop).
 
+A third mode, ``--cloud-burst N``, sends N cloud transfers at once (one
+connection each; a depth cloud of a novel hammer, as ``bench/online.py``
+captures it) to a server over a copy of ``--home`` (a store with templates,
+e.g. the demo's), polls ``/health`` from a thread of its own meanwhile, and
+prints the answers' statuses, the server's peak RSS (``VmHWM``) and its RSS
+before and 5 s after, and the ``/health`` latencies during the burst.
+
     python -m bench.api                       # defaults: 50 clients, 3000 queries
     python -m bench.api --only templates --modes open   # the headline figure alone
     python -m bench.api --clients 50 --requests 3000 --rate 2 --mesh-requests 8
+    python -m bench.api --cloud-burst 50 --home /work/homes/demo
+    PARTGRASP_MAX_HEAVY_REQUESTS=50 python -m bench.api --cloud-burst 50 --home ...  # no limit
 """
 
 from __future__ import annotations
@@ -335,6 +344,112 @@ def _report(name: str, rows: np.ndarray, wall: float, clients: int, mode: str,
           flush=True)
 
 
+def _rss_kb(pid: int) -> dict[str, int]:
+    """``VmRSS`` and ``VmHWM`` (peak RSS) of process ``pid`` in kB (Linux ``/proc``)."""
+    out = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key, _, value = line.partition(":")
+        if key in ("VmRSS", "VmHWM"):
+            out[key] = int(value.split()[0])
+    return out
+
+
+def _cloud_body(home: Path) -> bytes:
+    """A cloud transfer request: a novel hammer on the table, as ``bench/online.py`` sees it."""
+    from db import open_store
+    from planner.dataset import generate_object
+    from planner.robot_sim import RobotScene, RobotSimParams
+    from server import online
+
+    with open_store(home) as store:
+        seed = online.novel_seed(store)
+    obj = generate_object("hammer", 0, seed)
+    rng = np.random.default_rng([seed, 0, 7])
+    with RobotScene(params=RobotSimParams(image_size=(224, 168), camera_fov_deg=30.0)) as scene:
+        scene.add_object(obj.vertices, obj.faces, rng=rng)
+        cap = scene.capture(rng)
+    pts = cap.points[rng.choice(len(cap.points), min(30_000, len(cap.points)), replace=False)]
+    v = cap.viewpoint
+    return json.dumps({"category": "hammer", "hand": "panda", "max_grasps": 5, "object": {
+        "kind": "cloud", "points": np.round(pts, 5).tolist(),
+        "viewpoint": {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])},
+        "up": {"x": 0.0, "y": 0.0, "z": 1.0}}}).encode()
+
+
+def cloud_burst(home: Path, n: int) -> None:
+    """N concurrent cloud transfers; statuses, server memory and /health latency meanwhile."""
+    import shutil
+    import threading
+    from collections import Counter
+
+    import httpx
+
+    with tempfile.TemporaryDirectory(prefix="partgrasp-burst-") as tmp:
+        copy = Path(tmp) / "home"
+        shutil.copytree(home, copy, ignore=shutil.ignore_patterns("*-wal", "*-shm"))
+        from db import open_store
+        from server.auth import create_key
+
+        with open_store(copy) as store:
+            key = create_key(store, "robot", label="bench")[1]
+        body = _cloud_body(copy)
+        port = _free_port()
+        proc = start_server(copy, port)
+        try:
+            base = f"http://127.0.0.1:{port}"
+            # one transfer first: imports and caches warm, as on a server that has served
+            r = httpx.post(base + "/api/v1/transfer", content=body, timeout=300,
+                           headers={"X-API-Key": key, "Content-Type": "application/json"})
+            print(f"warm-up transfer: {r.status_code} in {r.elapsed.total_seconds():.2f} s; "
+                  f"cloud {len(body) / 1e6:.1f} MB of JSON; load {os.getloadavg()[0]:.2f}")
+            before = _rss_kb(proc.pid)
+            done = threading.Event()
+            health: list[tuple[float, int]] = []
+            rss: list[int] = []
+
+            def poll() -> None:
+                with httpx.Client(base_url=base, timeout=120) as client:
+                    while not done.is_set():
+                        t0 = time.monotonic()
+                        status = client.get("/health").status_code
+                        health.append((time.monotonic() - t0, status))
+                        rss.append(_rss_kb(proc.pid)["VmRSS"])
+                        time.sleep(0.1)
+
+            async def burst() -> tuple[list[int], float]:
+                conns = [_Connection("127.0.0.1", port, key) for _ in range(n)]
+                t0 = time.monotonic()
+                try:
+                    answers = await asyncio.gather(*(
+                        c.request("POST", "/api/v1/transfer", body) for c in conns))
+                finally:
+                    for c in conns:
+                        c.close()
+                return [a[0] for a in answers], time.monotonic() - t0
+
+            poller = threading.Thread(target=poll, daemon=True)
+            poller.start()
+            statuses, wall = asyncio.run(burst())
+            done.set()
+            poller.join(timeout=130)
+            peak = _rss_kb(proc.pid)["VmHWM"]
+            time.sleep(5.0)
+            after = _rss_kb(proc.pid)["VmRSS"]
+            lat = np.array([t for t, _ in health]) * 1e3
+            limit = os.environ.get("PARTGRASP_MAX_HEAVY_REQUESTS", "default")
+            print(f"{n} concurrent cloud transfers in {wall:.1f} s: "
+                  + ", ".join(f"{c} x {s}" for s, c in sorted(Counter(statuses).items()))
+                  + f" (PARTGRASP_MAX_HEAVY_REQUESTS={limit})")
+            print(f"server RSS: {before['VmRSS'] / 1024:.0f} MB before, peak "
+                  f"{peak / 1024:.0f} MB, {after / 1024:.0f} MB 5 s after")
+            print(f"/health during the burst: {len(lat)} probes, p50 {np.percentile(lat, 50):.1f} "
+                  f"max {lat.max():.1f} ms, statuses "
+                  f"{dict(Counter(s for _, s in health))}; load {os.getloadavg()[0]:.2f}")
+        finally:
+            proc.terminate()
+            proc.wait(timeout=60)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--clients", type=int, default=50)
@@ -351,7 +466,18 @@ def main(argv: list[str] | None = None) -> int:
                    help="run the labelling UI in the server process too, as partgrasp serve does")
     p.add_argument("--modes", default="sequential,closed,open",
                    help="comma-separated load models to run (sequential, closed, open)")
+    p.add_argument("--cloud-burst", type=int, default=0, metavar="N",
+                   help="instead: N concurrent cloud transfers on a copy of --home; peak RSS "
+                        "and /health latency meanwhile")
+    p.add_argument("--home", type=Path, default=None,
+                   help="--cloud-burst: the store to copy (with templates; default "
+                        "$PARTGRASP_HOME)")
     args = p.parse_args(argv)
+    if args.cloud_burst:
+        from db.store import default_home
+
+        cloud_burst(args.home or default_home(), args.cloud_burst)
+        return 0
 
     from planner import dataset
     from planner.mesh_io import mesh_to_ply_bytes

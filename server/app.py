@@ -12,11 +12,12 @@ Errors
     ``NotFound`` 404, ``VersionConflict`` 409 with ``current_version`` (and
     ``current_segmentation_id`` for labels), ``AlreadyExists`` 409,
     ``ValueError`` (bad input, e.g. a malformed mesh) 422, an oversized body
-    413. Storage faults (:mod:`db.faults`): a damaged store 500,
-    a full disk, a read-only file or a lock held too long 503; anything else
-    unhandled 500. Every error body is JSON ``{"detail": ...}``, with long
-    messages and echoed inputs cut to a few hundred characters. Each write is
-    one store transaction, so a refused request stores nothing.
+    413, too many heavy requests 503 with ``Retry-After``. Storage faults
+    (:mod:`db.faults`): a damaged store 500, a full disk, a read-only file or
+    a lock held too long 503; anything else unhandled 500. Every error body
+    is JSON ``{"detail": ...}``, with long messages and echoed inputs cut to a
+    few hundred characters. Each write is one store transaction, so a refused
+    request stores nothing.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from starlette.requests import ClientDisconnect
 
 from db import AlreadyExists, NotFound, Store, StoreDamaged, VersionConflict
 from db.faults import classify
-from server.api.deps import PayloadTooLarge, Unavailable
+from server.api.deps import Busy, PayloadTooLarge, Slots, Unavailable, busy, heavy_by_head
 from server.health import HealthCheck
 from server.settings import Settings
 
@@ -135,6 +136,31 @@ class BodyLimit:
         await self.app(scope, replay, send)
 
 
+class HeavyGate:
+    """ASGI middleware: while every heavy slot is taken, refuse a request that is heavy by its
+    head (``server.api.deps.heavy_by_head``) with 503 and ``Retry-After`` before reading it.
+
+    Fifty 1 MB clouds would otherwise each be read and parsed as JSON on the
+    event loop (seconds of it on a busy machine, ``/health`` waiting behind)
+    only to be refused by the slot dependency. It takes no slot itself: the
+    dependency does, after the key check.
+    """
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] == "http":
+            slots = scope["app"].state.heavy_slots if "app" in scope else None
+            if (slots is not None and slots.in_use >= slots.n and heavy_by_head(
+                    scope["method"], scope["path"], dict(scope.get("headers") or ()))):
+                refusal = busy(slots)
+                await _send_json(send, 503, {"detail": str(refusal)},
+                                 headers=[(b"retry-after", b"%d" % refusal.retry_after_s)])
+                return
+        await self.app(scope, receive, send)
+
+
 class ServerTiming:
     """ASGI middleware: a ``Server-Timing: app;dur=<ms>`` header on every HTTP response.
 
@@ -169,11 +195,11 @@ def _too_large(limit: int) -> dict:
     return {"detail": f"request body larger than {limit} bytes (PARTGRASP_MAX_UPLOAD_BYTES)"}
 
 
-async def _send_json(send, status: int, payload: dict) -> None:
+async def _send_json(send, status: int, payload: dict, headers=()) -> None:
     body = json.dumps(payload).encode()
     await send({"type": "http.response.start", "status": status,
                 "headers": [(b"content-type", b"application/json"),
-                            (b"content-length", str(len(body)).encode())]})
+                            (b"content-length", str(len(body)).encode()), *headers]})
     await send({"type": "http.response.body", "body": body})
 
 
@@ -261,8 +287,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = holder
     app.state.ui_url = None  # set by server.serve when the labelling UI runs
     app.state.template_pages = PageCache()
+    app.state.heavy_slots = Slots(settings.max_heavy_requests)
     app.state.health = health_check
     app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes)
+    app.add_middleware(HeavyGate)  # outside BodyLimit: a refused body is not even buffered
     if settings.server_timing:
         app.add_middleware(ServerTiming)  # outermost of ours: BodyLimit's refusals count too
 
@@ -274,12 +302,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 body["current_version"] = exc.current_version
                 if exc.current_segmentation_id is not None:
                     body["current_segmentation_id"] = exc.current_segmentation_id
+            if isinstance(exc, Busy):
+                headers = {"Retry-After": str(exc.retry_after_s)}
             return JSONResponse(body, status_code=status, headers=headers)
         return handle
 
     for exc_type, status in ((NotFound, 404), (VersionConflict, 409), (AlreadyExists, 409),
                              (PayloadTooLarge, 413), (ValueError, 422),
-                             (Unavailable, 503)):
+                             (Unavailable, 503), (Busy, 503)):
         app.add_exception_handler(exc_type, handler(status))
 
     async def invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:

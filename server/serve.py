@@ -6,7 +6,10 @@ gracefully); the annotator UI runs on its own port with its own threads
 Both log the addresses they actually bound (port 0 means any free port).
 
 Before anything starts, the store must pass ``PRAGMA quick_check``
-(``Settings.check_db``; a damaged store is refused with one line).
+(``Settings.check_db``; a damaged store is refused with one line) and the API
+port is bound: a busy port is one line (:class:`PortInUse`), and the UI is
+only started once the API's socket is ours. uvicorn runs with the connection
+limits of :mod:`server.connections` and the settings' keep-alive time.
 
 :class:`BackgroundServer` runs the API alone in a thread on loopback, for
 tests, benchmarks and examples.
@@ -14,6 +17,7 @@ tests, benchmarks and examples.
 
 from __future__ import annotations
 
+import errno
 import logging
 import socket
 import threading
@@ -51,12 +55,41 @@ def freeze_heap() -> None:
     log.debug("%d objects frozen out of the cyclic collector", gc.get_freeze_count())
 
 
-def _uvicorn_server(app, host: str, port: int, on_ready=None, *, freeze: bool = False):
+class PortInUse(ValueError):
+    """The API's port is taken (bad input: one line, exit 2)."""
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A TCP socket bound to ``host:port`` (0 = any free port), ready for uvicorn to listen on.
+
+    Raises :class:`PortInUse` naming the port and the setting if it is taken.
+    """
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # a listener still refuses
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise PortInUse(f"port {port} on {host} is in use: stop what listens there, or "
+                            "choose another with --api-port (PARTGRASP_API_PORT)") from None
+        raise PortInUse(f"cannot listen on {host}:{port}: {exc.strerror}") from None
+    return sock
+
+
+def _uvicorn_server(app, on_ready=None, *, freeze: bool = False):
     """A ``uvicorn.Server`` for ``app`` that reports the port it bound once started.
 
-    ``freeze`` calls :func:`freeze_heap` once the server is up (the process is a server).
+    Run it with ``server.run(sockets=[bind(...)])``. Its limits come from the
+    app's settings (:mod:`server.connections`). ``freeze`` calls
+    :func:`freeze_heap` once the server is up (the process is a server).
     """
     import uvicorn
+
+    from server.connections import protocol
+
+    settings: Settings = app.state.settings
 
     class Server(uvicorn.Server):
         async def startup(self, sockets=None) -> None:
@@ -66,9 +99,42 @@ def _uvicorn_server(app, host: str, port: int, on_ready=None, *, freeze: bool = 
             if self.started and on_ready is not None:
                 on_ready(bound_port(self))
 
-    config = uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False,
-                            lifespan="on")
+    http = protocol(read_timeout_s=settings.request_timeout_s,
+                    max_connections=settings.max_connections)
+    config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="on",
+                            http=http, timeout_keep_alive=settings.keep_alive_s)
     return Server(config)
+
+
+def _public_host(host: str) -> str:
+    """The host to show (and redirect browsers to) for servers bound to ``host``."""
+    return socket.getfqdn() if host in ("", "0.0.0.0", "::") else host
+
+
+def _raise_file_limit(needed: int) -> None:
+    """Raise the soft limit of open files to ``needed`` if the hard limit allows (Linux)."""
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not on Linux
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft != resource.RLIM_INFINITY and soft < needed:
+        target = needed if hard == resource.RLIM_INFINITY else min(needed, hard)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+        if target < needed:
+            log.warning("open-file limit %d is below PARTGRASP_MAX_CONNECTIONS + 256 (%d): "
+                        "connections may fail before the limit answers 503", target, needed)
+
+
+def check_store(settings: Settings) -> None:
+    """Refuse a store that fails ``PRAGMA quick_check`` (:class:`db.StoreDamaged`, one line)."""
+    path = store_file(settings)
+    problems = quick_check(path)
+    if problems:
+        more = f" and {len(problems) - 1} more" if len(problems) > 1 else ""
+        raise StoreDamaged(
+            f"{path} fails PRAGMA quick_check: {problems[0]}{more}; partgrasp db check lists "
+            "the damage (serve --skip-db-check serves it anyway)")
 
 
 def bound_port(server) -> int:
@@ -82,22 +148,6 @@ def bound_port(server) -> int:
 def _url(host: str, port: int) -> str:
     shown = f"[{host}]" if ":" in host else host
     return f"http://{shown}:{port}/"
-
-
-def _public_host(host: str) -> str:
-    """The host to show (and redirect browsers to) for servers bound to ``host``."""
-    return socket.getfqdn() if host in ("", "0.0.0.0", "::") else host
-
-
-def check_store(settings: Settings) -> None:
-    """Refuse a store that fails ``PRAGMA quick_check`` (:class:`db.StoreDamaged`, one line)."""
-    path = store_file(settings)
-    problems = quick_check(path)
-    if problems:
-        more = f" and {len(problems) - 1} more" if len(problems) > 1 else ""
-        raise StoreDamaged(
-            f"{path} fails PRAGMA quick_check: {problems[0]}{more}; partgrasp db check lists "
-            "the damage (serve --skip-db-check serves it anyway)")
 
 
 def start_ui(settings: Settings):
@@ -115,15 +165,22 @@ def serve(settings: Settings, *, ui: bool = True) -> None:
     """Serve the API and (``ui``) the labelling UI until Ctrl-C; logs the real addresses.
 
     Raises :class:`db.StoreDamaged` for a store failing ``quick_check`` (unless
-    ``settings.check_db`` is off), before the UI starts.
+    ``settings.check_db`` is off) and :class:`PortInUse` for a taken API port,
+    before the UI starts.
     """
     from server.app import create_app
 
     if settings.check_db:
         check_store(settings)
-    app = create_app(settings)
-    app.state.store()  # create and migrate the store before the UI opens the same file
-    handle = start_ui(settings) if ui else None
+    sock = bind(settings.host, settings.api_port)
+    try:
+        _raise_file_limit(settings.max_connections + 256)
+        app = create_app(settings)
+        app.state.store()  # create and migrate the store before the UI opens the same file
+        handle = start_ui(settings) if ui else None
+    except BaseException:
+        sock.close()
+        raise
     if handle is not None:
         app.state.ui_url = _url(_public_host(settings.host), int(handle.port))
         log.info("labelling UI on %s", _url(settings.host, int(handle.port)))
@@ -133,12 +190,13 @@ def serve(settings: Settings, *, ui: bool = True) -> None:
         log.info("REST API on %sapi/v1 (docs %sdocs, landing page %s); Ctrl-C stops",
                     url, url, url)
 
-    server = _uvicorn_server(app, settings.host, settings.api_port, ready, freeze=True)
+    server = _uvicorn_server(app, ready, freeze=True)
     try:
-        server.run()
+        server.run(sockets=[sock])
     except KeyboardInterrupt:  # uvicorn re-raises Ctrl-C after its graceful shutdown
         pass
     finally:
+        sock.close()
         if handle is not None:
             handle.stop()
             log.info("labelling UI stopped")
@@ -164,9 +222,9 @@ class BackgroundServer:
             self._ready.set()
 
         self.host = host
-        self._server = _uvicorn_server(self.app, host, port, ready)
-        self._thread = threading.Thread(target=self._server.run, name="partgrasp-api",
-                                        daemon=True)
+        self._bind = (host, port)
+        self._server = _uvicorn_server(self.app, ready)
+        self._thread: threading.Thread | None = None
 
     @property
     def url(self) -> str:
@@ -174,6 +232,9 @@ class BackgroundServer:
         return _url(self.host, int(self.port))
 
     def __enter__(self) -> BackgroundServer:
+        sock = bind(*self._bind)
+        self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [sock]},
+                                        name="partgrasp-api", daemon=True)
         self._thread.start()
         if not self._ready.wait(STARTUP_TIMEOUT_S):
             self._server.should_exit = True
@@ -182,7 +243,8 @@ class BackgroundServer:
 
     def __exit__(self, *exc: object) -> None:
         self._server.should_exit = True
-        self._thread.join(timeout=STARTUP_TIMEOUT_S)
+        if self._thread is not None:
+            self._thread.join(timeout=STARTUP_TIMEOUT_S)
 
 
 def store_file(settings: Settings) -> Path:

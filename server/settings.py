@@ -22,6 +22,15 @@ variable                       meaning                            default
                                for local experiments)
 ``PARTGRASP_SERVER_TIMING``    add a ``Server-Timing`` header     ``false``
                                (the app's own time per request)
+``PARTGRASP_MAX_CONNECTIONS``  open HTTP connections; beyond,     ``256``
+                               503 + ``Retry-After`` at once
+``PARTGRASP_REQUEST_TIMEOUT_S`` time to receive a request's head  ``30``
+                               and body; beyond, 408 and closed
+``PARTGRASP_KEEP_ALIVE_S``     idle time of a keep-alive          ``5``
+                               connection between requests
+``PARTGRASP_MAX_HEAVY_REQUESTS`` transfers (mesh, cloud,          ``2``
+                               simulate) and uploads at once;
+                               beyond, 503 + ``Retry-After``
 ``PARTGRASP_MIN_FREE_BYTES``   free disk space under which        ``16777216`` (16 MiB)
                                ``/health`` answers 503
 ``PARTGRASP_CHECK_DB``         ``serve`` runs ``PRAGMA            ``true``
@@ -68,6 +77,18 @@ class Settings(BaseSettings):
         "time from the request reaching the app to its response head (bench/api.py reads it)",
     )
 
+    max_connections: int = Field(
+        default=256, ge=1, le=100_000,
+        description="open HTTP connections; a connection beyond is answered 503 and closed")
+    request_timeout_s: float = Field(
+        default=30.0, gt=0, le=3600,
+        description="time to receive a request's head and body (408 and closed beyond)")
+    keep_alive_s: int = Field(
+        default=5, ge=1, le=3600, description="idle time of a keep-alive connection")
+    max_heavy_requests: int = Field(
+        default=2, ge=1, le=1000,
+        description="mesh, cloud and simulated transfers and uploads running at once "
+        "(503 + Retry-After beyond)")
     min_free_bytes: int = Field(
         default=16 * 2**20, ge=0,
         description="free disk space of the data folder under which /health answers 503")

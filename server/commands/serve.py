@@ -11,28 +11,40 @@ from server.commands.common import Subparsers, UsageError, command, group, open_
 
 
 def add_serve_options(p: argparse.ArgumentParser) -> None:
-    """``--host``, ``--api-port``, ``--ui-port``: where ``serve`` (and ``demo``) listen."""
-    p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
-    p.add_argument("--api-port", type=int, default=8000, help="REST API port (default 8000)")
-    p.add_argument("--ui-port", type=int, default=8080, help="labelling UI port (default 8080)")
+    """``--host``, ``--api-port``, ``--ui-port``, ``--skip-db-check``: how ``serve`` (and
+    ``demo``) listen. An option not given leaves its ``PARTGRASP_*`` setting in force."""
+    p.add_argument("--host", default=None,
+                   help="interface to bind (default $PARTGRASP_HOST, else 127.0.0.1)")
+    p.add_argument("--api-port", type=int, default=None,
+                   help="REST API port (default $PARTGRASP_API_PORT, else 8000)")
+    p.add_argument("--ui-port", type=int, default=None,
+                   help="labelling UI port (default $PARTGRASP_UI_PORT, else 8080)")
     p.add_argument("--skip-db-check", action="store_true",
                    help="serve even if the store fails PRAGMA quick_check (checked by default; "
                         "PARTGRASP_CHECK_DB=false also skips it)")
 
 
 def server_settings(args: argparse.Namespace):
-    """``server.settings.Settings`` from the serve options (the rest from the environment)."""
+    """``server.settings.Settings`` from the environment, with the serve options given on top."""
+    from pydantic import ValidationError
+
     from server.settings import Settings
 
     for flag, port in (("--api-port", args.api_port), ("--ui-port", args.ui_port)):
-        if not 0 <= port <= 65535:
+        if port is not None and not 0 <= port <= 65535:
             raise UsageError(f"{flag} must be between 0 and 65535 (0 = any free port)")
-    overrides = {"host": args.host, "api_port": args.api_port, "ui_port": args.ui_port}
+    given = {"host": args.host, "api_port": args.api_port, "ui_port": args.ui_port}
+    overrides = {k: v for k, v in given.items() if v is not None}
     if args.home is not None:
         overrides["home"] = Path(args.home)
     if getattr(args, "skip_db_check", False):
         overrides["check_db"] = False
-    return Settings(**overrides)
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:  # a bad PARTGRASP_* variable: name it in one line
+        err = exc.errors()[0]
+        name = "PARTGRASP_" + "_".join(str(p) for p in err["loc"]).upper()
+        raise UsageError(f"{name}: {err['msg']} (got {err.get('input')!r})") from None
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
