@@ -12,12 +12,12 @@ Errors
     ``NotFound`` 404, ``VersionConflict`` 409 with ``current_version`` (and
     ``current_segmentation_id`` for labels), ``AlreadyExists`` 409,
     ``ValueError`` (bad input, e.g. a malformed mesh) 422, an oversized body
-    413, too many heavy requests 503 with ``Retry-After``. Storage faults
-    (:mod:`db.faults`): a damaged store 500, a full disk, a read-only file or
-    a lock held too long 503; anything else unhandled 500. Every error body
-    is JSON ``{"detail": ...}``, with long messages and echoed inputs cut to a
-    few hundred characters. Each write is one store transaction, so a refused
-    request stores nothing.
+    413, too many jobs 429, too many heavy requests 503 (both with
+    ``Retry-After``). Storage faults (:mod:`db.faults`): a damaged store 500,
+    a full disk, a read-only file or a lock held too long 503; anything else
+    unhandled 500. Every error body is JSON ``{"detail": ...}``, with long
+    messages and echoed inputs cut to a few hundred characters. Each write is
+    one store transaction, so a refused request stores nothing.
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ from db import AlreadyExists, NotFound, Store, StoreDamaged, VersionConflict
 from db.faults import classify
 from server.api.deps import Busy, PayloadTooLarge, Slots, Unavailable, busy, heavy_by_head
 from server.health import HealthCheck
+from server.jobs import TooManyJobs
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -302,13 +303,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 body["current_version"] = exc.current_version
                 if exc.current_segmentation_id is not None:
                     body["current_segmentation_id"] = exc.current_segmentation_id
-            if isinstance(exc, Busy):
+            if isinstance(exc, Busy | TooManyJobs):
                 headers = {"Retry-After": str(exc.retry_after_s)}
             return JSONResponse(body, status_code=status, headers=headers)
         return handle
 
     for exc_type, status in ((NotFound, 404), (VersionConflict, 409), (AlreadyExists, 409),
-                             (PayloadTooLarge, 413), (ValueError, 422),
+                             (PayloadTooLarge, 413), (ValueError, 422), (TooManyJobs, 429),
                              (Unavailable, 503), (Busy, 503)):
         app.add_exception_handler(exc_type, handler(status))
 

@@ -15,7 +15,21 @@ transaction that marks the job ``done``, so a crash never stores them twice.
 
 Cancellation sets the store's ``cancel_requested`` flag; the runner sees it at
 its next heartbeat (every :attr:`JobSettings.heartbeat_s` seconds), stops the
-pool and marks the job ``cancelled``.
+pool and marks the job ``cancelled``. A detached runner (:func:`spawn`) leads
+a process group of its own with its workers; :func:`cancel_job` also sends
+that group SIGTERM (the runner marks the job cancelled and ends at once) and
+SIGKILL if anything of it is left after :data:`CANCEL_GRACE_S`.
+
+Processes: the parent that spawns a runner reaps it (a thread waits for it,
+so a server leaves no zombies); workers are killed by the kernel when their
+runner dies (``PR_SET_PDEATHSIG``, Linux), so ``kill -9`` of a runner leaves
+no worker behind; runners write to a log file or nowhere, never to a pipe
+nobody reads; a runner that stops early kills its workers and their children
+and ends with ``os._exit``, not waiting for pool threads that may block.
+
+Admission: :func:`start_job` with ``max_running`` refuses a job with
+:class:`TooManyJobs` while that many are queued or running (the REST API
+answers 429 with ``Retry-After``; ``PARTGRASP_MAX_RUNNING_JOBS``).
 
 Backends: ``"process"`` (default), a local process pool; ``"ray"``, the same
 units as Ray tasks on a Ray cluster (``ray_address``; None starts a local Ray
@@ -28,12 +42,16 @@ The kinds and their units are defined in :mod:`server.templates`.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
 import logging
 import multiprocessing
 import os
+import signal
 import socket
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,6 +81,27 @@ class JobSettings:
 
 
 SETTINGS = JobSettings()
+
+CANCEL_GRACE_S = 10.0
+"""Seconds a cancelled runner's process group has to end after SIGTERM before SIGKILL."""
+QUEUED_GRACE_S = 60.0
+"""A queued job counts against ``max_running`` for this long (its runner is starting)."""
+REMOTE_STALE_S = 60.0
+"""A running job on another host counts as running while its heartbeat is this recent."""
+RETRY_AFTER_S = 30
+"""``Retry-After`` for a job refused by ``max_running``, seconds."""
+
+
+class TooManyJobs(Exception):
+    """``max_running`` jobs are queued or running already (REST: 429 with ``Retry-After``)."""
+
+    def __init__(self, message: str, *, retry_after_s: int = RETRY_AFTER_S) -> None:
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
+class Interrupted(BaseException):
+    """The runner got SIGTERM (a cancel, or a shutdown): stop now, leave the job resumable."""
 
 
 def _open(store_path: str | Path):
@@ -112,6 +151,24 @@ def _worker_sims():
     return _WORKER_SIMS
 
 
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int) -> None:
+    """Worker initializer: SIGKILL from the kernel when the runner dies (Linux), and exit now
+    if it already has (the signal is only armed from here on). SIGTERM sent to the runner's
+    group is left to the runner, which then kills its workers itself."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl: the runner's group kill remains
+            log.debug("prctl(PR_SET_PDEATHSIG) unavailable")
+    if os.getppid() != parent:
+        os._exit(1)
+
+
 def _run_unit(fn: Callable[..., Any], args: tuple, kwargs: dict) -> Any:
     """Run one unit in a worker, reusing that process's simulations."""
     return fn(*args, sims=_worker_sims(), **kwargs)
@@ -120,26 +177,60 @@ def _run_unit(fn: Callable[..., Any], args: tuple, kwargs: dict) -> Any:
 # -- public API -------------------------------------------------------------------------------
 
 
-def create_job(store_path: str | Path, kind: str, params: dict) -> int:
-    """Record a queued job (params checked by its kind); return its id."""
+def create_job(store_path: str | Path, kind: str, params: dict, *,
+               max_running: int | None = None) -> int:
+    """Record a queued job (params checked by its kind); return its id.
+
+    ``max_running``: refuse with :class:`TooManyJobs` while that many jobs are
+    queued or running (:func:`active_jobs`); counted and recorded in one
+    transaction, so concurrent callers cannot both take the last place.
+    """
     from server.templates import JOB_KINDS
 
     if kind not in JOB_KINDS:
         raise ValueError(f"unknown job kind {kind!r} (known: {', '.join(JOB_KINDS)})")
     params = JOB_KINDS[kind].check_params(dict(params))
-    with _open(store_path) as store:
+    with _open(store_path) as store, store.transaction():
+        if max_running is not None:
+            active = active_jobs(store)
+            if len(active) >= max_running:
+                raise TooManyJobs(
+                    f"{len(active)} jobs are queued or running (jobs "
+                    f"{', '.join(str(j.id) for j in active)}), the most allowed "
+                    f"(PARTGRASP_MAX_RUNNING_JOBS = {max_running}); retry when one has ended")
         return store.create_job(kind, params)
+
+
+def active_jobs(store) -> list:
+    """The jobs that hold a place: running with a live runner, or queued in the last
+    :data:`QUEUED_GRACE_S` seconds (their runner is starting). ``JobRow`` s by id."""
+    now = time.time()
+    out = []
+    for j in store.list_jobs():
+        if j.status == "queued" and now - j.created_at < QUEUED_GRACE_S:
+            out.append(j)
+        elif j.status == "running":
+            host = (j.worker or "").rpartition(":")[0]
+            if host == socket.gethostname():
+                live = _alive(j.worker)
+            else:
+                live = now - (j.heartbeat_at or j.updated_at) < REMOTE_STALE_S
+            if live:
+                out.append(j)
+    return out
 
 
 def start_job(store_path: str | Path, kind: str, params: dict, *,
               log_file: str | Path | None = None, backend: str = "process",
-              workers: int = SETTINGS.workers, ray_address: str | None = None) -> int:
+              workers: int = SETTINGS.workers, ray_address: str | None = None,
+              max_running: int | None = None) -> int:
     """Record a job and run it in the background (a detached ``python -m server.jobs``).
 
     Returns the job id at once; follow it with :func:`job_status`. ``backend``,
-    ``workers`` and ``ray_address`` are the runner's :class:`JobSettings`.
+    ``workers`` and ``ray_address`` are the runner's :class:`JobSettings`;
+    ``max_running`` as :func:`create_job`.
     """
-    job_id = create_job(store_path, kind, params)
+    job_id = create_job(store_path, kind, params, max_running=max_running)
     spawn(store_path, job_id, log_file=log_file, backend=backend, workers=workers,
           ray_address=ray_address)
     return job_id
@@ -159,18 +250,88 @@ def spawn(store_path: str | Path, job_id: int, *, log_file: str | Path | None = 
         argv += ["--ray-address", str(ray_address)]
     out = open(log_file, "ab") if log_file else subprocess.DEVNULL  # noqa: SIM115
     try:
-        return subprocess.Popen(
+        # its own session: the runner leads a process group with its workers
+        proc = subprocess.Popen(
             argv, stdout=out, stderr=out, stdin=subprocess.DEVNULL, start_new_session=True)
     finally:
         if log_file:
             out.close()
+    threading.Thread(target=proc.wait, name=f"partgrasp-reap-job-{job_id}", daemon=True).start()
+    return proc
 
 
-def cancel_job(store_path: str | Path, job_id: int) -> dict:
-    """Ask a job to stop (a queued one is cancelled at once); return its status."""
+def cancel_job(store_path: str | Path, job_id: int, *, grace_s: float = CANCEL_GRACE_S,
+               wait: bool = False) -> dict:
+    """Ask a job to stop (a queued one is cancelled at once); return its status.
+
+    A running job whose runner leads its own process group on this host (a
+    detached runner) is also sent SIGTERM, and SIGKILL after ``grace_s`` if
+    any process of the group is left; ``wait`` blocks until then, else a
+    thread finishes it. A runner in someone's foreground sees the flag at its
+    next heartbeat.
+    """
     with _open(store_path) as store:
-        store.request_cancel(job_id)
+        job = store.request_cancel(job_id)
+    group = _runner_group(job.worker) if job.status == "running" else None
+    if group is not None:
+        _signal_group(group, signal.SIGTERM)
+        if wait:
+            _finish_cancel(store_path, job_id, group, grace_s)
+        else:
+            threading.Thread(target=_finish_cancel, args=(store_path, job_id, group, grace_s),
+                             name=f"partgrasp-cancel-job-{job_id}", daemon=True).start()
     return job_status(store_path, job_id)
+
+
+def _runner_group(worker: str | None) -> int | None:
+    """The process group of a live runner ``host:pid`` of this host that leads its own
+    session (as :func:`spawn` starts them), else None (never someone else's group)."""
+    if not _alive(worker) or worker.rpartition(":")[0] != socket.gethostname():
+        return None
+    pid = int(worker.rpartition(":")[2])
+    try:
+        return pid if os.getsid(pid) == pid else None
+    except OSError:
+        return None
+
+
+def _signal_group(group: int, sig: int) -> None:
+    try:
+        os.killpg(group, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def group_processes(group: int) -> list[int]:
+    """Pids of the live (not zombie) processes of process group ``group`` (Linux ``/proc``)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z" and int(fields[2]) == group:  # state, ppid, pgrp
+            out.append(int(entry.name))
+    return out
+
+
+def _finish_cancel(store_path: str | Path, job_id: int, group: int, grace_s: float) -> None:
+    """Wait for a signalled runner's group to end, SIGKILL what is left, mark the job cancelled."""
+    deadline = time.monotonic() + grace_s
+    while group_processes(group) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if group_processes(group):
+        log.warning("job %d: its processes outlived SIGTERM by %g s; killing them", job_id,
+                    grace_s)
+        _signal_group(group, signal.SIGKILL)
+    with _open(store_path) as store:
+        try:  # the runner marks it itself; if it was killed first, do it here
+            if store.get_job(job_id).status == "running":
+                store.update_job(job_id, status="cancelled")
+        except ValueError:
+            pass
 
 
 def job_status(store_path: str | Path, job_id: int) -> dict:
@@ -236,8 +397,11 @@ def run_job(store_path: str | Path, job_id: int, *, progress: Progress | None = 
             if isinstance(exc, Exception):
                 log.exception("job %d failed", job_id)
                 msg = f"{type(exc).__name__}: {exc}"
+                # a job asked to stop may fail on the way (its pool being killed): cancelled
+                cancelled = store.get_job(job_id).cancel_requested
                 try:
-                    store.update_job(job_id, status="failed", error=msg[:2000])
+                    store.update_job(job_id, status="cancelled" if cancelled else "failed",
+                                     error=msg[:2000])
                 except ValueError:
                     pass
             raise
@@ -290,7 +454,8 @@ def _run_phases(store, job_id: int, spec, done: dict, progress: Progress | None,
             if executor is None:
                 executor = cf.ProcessPoolExecutor(
                     max_workers=settings.workers,
-                    mp_context=multiprocessing.get_context("fork"))
+                    mp_context=multiprocessing.get_context("fork"),
+                    initializer=_die_with_parent, initargs=(os.getpid(),))
             futures = {executor.submit(_run_unit, fn, args, kwargs): key
                        for key, fn, (args, kwargs) in todo}
             pending = set(futures)
@@ -308,9 +473,31 @@ def _run_phases(store, job_id: int, spec, done: dict, progress: Progress | None,
     finally:
         if executor is not None:
             if not completed:  # cancelled or interrupted: do not wait for running units
-                for proc in list((executor._processes or {}).values()):
-                    proc.terminate()
+                _kill_tree([p.pid for p in list((executor._processes or {}).values())])
             executor.shutdown(wait=completed, cancel_futures=True)
+
+
+def _kill_tree(pids: list[int]) -> None:
+    """SIGKILL processes and all their descendants (a worker's forked helpers too)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    todo, seen = list(pids), set()
+    while todo:
+        pid = todo.pop()
+        if pid in seen:
+            continue
+        seen.add(pid)
+        todo.extend(children.get(pid, ()))
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
 
 
 def _run_ray(todo: list, done: dict, checkpoint: Callable[[], bool],
@@ -367,9 +554,37 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     settings = JobSettings(workers=args.workers, backend=args.backend,
                            ray_address=args.ray_address)
-    run_job(args.store, args.job_id, settings=settings)
+
+    def interrupted(signum, frame):
+        raise Interrupted()
+
+    signal.signal(signal.SIGTERM, interrupted)
+    try:
+        run_job(args.store, args.job_id, settings=settings)
+    except Interrupted:
+        with _open(args.store) as store:
+            job = store.get_job(args.job_id)
+            if job.status == "running" and job.cancel_requested:
+                store.update_job(args.job_id, status="cancelled")
+        log.info("job %d: stopped by SIGTERM", args.job_id)
+        return 1
     return 0
 
 
+def _exit(status: int) -> None:
+    """End the runner now: no waiting for pool threads that a stopped pool may leave blocked."""
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        status = main()
+    except SystemExit as exc:
+        status = exc.code if isinstance(exc.code, int) else 2
+    except BaseException:
+        log.exception("job runner failed")
+        status = 1
+    _exit(status)

@@ -31,6 +31,9 @@ variable                       meaning                            default
 ``PARTGRASP_MAX_HEAVY_REQUESTS`` transfers (mesh, cloud,          ``2``
                                simulate) and uploads at once;
                                beyond, 503 + ``Retry-After``
+``PARTGRASP_MAX_RUNNING_JOBS`` background jobs running at once;   ``2``
+                               beyond, ``POST /jobs`` gets 429
+                               + ``Retry-After``
 ``PARTGRASP_MIN_FREE_BYTES``   free disk space under which        ``16777216`` (16 MiB)
                                ``/health`` answers 503
 ``PARTGRASP_CHECK_DB``         ``serve`` runs ``PRAGMA            ``true``
@@ -89,6 +92,9 @@ class Settings(BaseSettings):
         default=2, ge=1, le=1000,
         description="mesh, cloud and simulated transfers and uploads running at once "
         "(503 + Retry-After beyond)")
+    max_running_jobs: int = Field(
+        default=2, ge=1, le=1000,
+        description="background jobs queued or running at once (POST /jobs gets 429 beyond)")
     min_free_bytes: int = Field(
         default=16 * 2**20, ge=0,
         description="free disk space of the data folder under which /health answers 503")

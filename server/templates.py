@@ -21,8 +21,8 @@ transaction that marks the job done).
 from __future__ import annotations
 
 import logging
-import math
 import numbers
+import reprlib
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -114,10 +114,29 @@ class ParamsError(ValueError, KeyError):
 
 
 MAX_COUNT = 10_000
-"""Upper limit of every count parameter (candidates, grasps, instances, evaluations)."""
+"""Upper limit of a count parameter without a tighter bound of its own."""
+
+MAX_PER_PART = 200
+"""Most template candidates per part (each is planned and transferred to every instance)."""
+MAX_EVALUATIONS = 500
+"""Most Subplex evaluations per optimisation (``maxeval``)."""
+MAX_GRASPS_PER_INSTANCE = 50
+"""Most grasps planned per instance in an evaluation or a weight fit."""
+MAX_OPT_INSTANCES = 100
+"""Most instances the optimiser's objective uses per fold."""
+MAX_BOUND_M = 0.1
+"""Largest translation bound of the optimiser, metres (the default is 0.01)."""
 
 MAX_SEED = 2**63 - 1
 """Largest seed: seeds are stored as SQLite integers (numpy wants them >= 0)."""
+
+def _shown(value: Any) -> str:
+    """``repr(value)`` for a message, cut short (a parameter may be a 12 MB list)."""
+    short = reprlib.Repr()
+    short.maxstring = short.maxother = 60
+    short.maxlist = short.maxdict = 6
+    return short.repr(value)
+
 
 Check = Callable[[str, Any], None]
 """Checks parameter ``(name, value)``; raises :class:`ParamsError` naming both."""
@@ -129,7 +148,8 @@ def _whole(lo: int, hi: int) -> Check:
     def check(key: str, value: Any) -> None:
         if (isinstance(value, bool) or not isinstance(value, numbers.Integral)
                 or not lo <= value <= hi):
-            raise ParamsError(f"{key} must be a whole number from {lo} to {hi}, got {value!r}")
+            raise ParamsError(f"{key} must be a whole number from {lo} to {hi}, "
+                              f"got {_shown(value)}")
 
     return check
 
@@ -138,32 +158,33 @@ def _fraction(key: str, value: Any) -> None:
     """A number in (0, 1]."""
     if (isinstance(value, bool) or not isinstance(value, numbers.Real)
             or not 0 < value <= 1):
-        raise ParamsError(f"{key} must be a number in (0, 1], got {value!r}")
+        raise ParamsError(f"{key} must be a number in (0, 1], got {_shown(value)}")
 
 
 def _length(key: str, value: Any) -> None:
-    """A finite length > 0 in metres."""
+    """A finite length in (0, :data:`MAX_BOUND_M`] metres."""
     if (isinstance(value, bool) or not isinstance(value, numbers.Real)
-            or not 0 < value < math.inf):
-        raise ParamsError(f"{key} must be a length > 0 in metres, got {value!r}")
+            or not 0 < value <= MAX_BOUND_M):
+        raise ParamsError(f"{key} must be a length > 0 in metres, at most {MAX_BOUND_M:g}, "
+                          f"got {_shown(value)}")
 
 
 def _flag(key: str, value: Any) -> None:
     """``True`` or ``False``."""
     if not isinstance(value, bool):
-        raise ParamsError(f"{key} must be true or false, got {value!r}")
+        raise ParamsError(f"{key} must be true or false, got {_shown(value)}")
 
 
 def _name(key: str, value: Any) -> None:
     """A non-empty string (a hand name; whether it is registered is checked on loading)."""
     if not isinstance(value, str) or not value:
-        raise ParamsError(f"{key} must be a name, got {value!r}")
+        raise ParamsError(f"{key} must be a name, got {_shown(value)}")
 
 
 def _labels(key: str, value: Any) -> None:
     """One of :data:`LABELS`."""
     if not isinstance(value, str) or value not in LABELS:
-        raise ParamsError(f"{key} must be one of {LABELS}, got {value!r}")
+        raise ParamsError(f"{key} must be one of {LABELS}, got {_shown(value)}")
 
 
 def _category(*, all_ok: bool) -> Check:
@@ -171,7 +192,7 @@ def _category(*, all_ok: bool) -> Check:
 
     def check(key: str, value: Any) -> None:
         if not isinstance(value, str):
-            raise ParamsError(f"{key} must be a category name, got {value!r}")
+            raise ParamsError(f"{key} must be a category name, got {_shown(value)}")
         if all_ok and value == "all":
             return
         try:
@@ -187,8 +208,8 @@ _COMMON_CHECKS: dict[str, Check] = {"hand": _name, "seed": _whole(0, MAX_SEED),
 
 _BUILD_CHECKS: dict[str, Check] = {
     "category": _category(all_ok=False), **_COMMON_CHECKS,
-    "per_part": _whole(1, MAX_COUNT), "optimize": _flag,
-    "maxeval": _whole(1, MAX_COUNT), "bound": _length,
+    "per_part": _whole(1, MAX_PER_PART), "optimize": _flag,
+    "maxeval": _whole(1, MAX_EVALUATIONS), "bound": _length,
 }
 """The parameters of ``templates_build`` and their checks."""
 
@@ -204,7 +225,7 @@ def _checked(kind: str, params: Any, defaults: dict, checks: dict[str, Check]) -
                           f"got {type(params).__name__}")
     unknown = [key for key in params if key not in checks]
     if unknown:
-        raise ParamsError(f"unknown {kind} parameter {unknown[0]!r} "
+        raise ParamsError(f"unknown {kind} parameter {_shown(unknown[0])} "
                           f"(known: {', '.join(checks)})")
     p = {**defaults, **params}
     for key, check in checks.items():
@@ -452,8 +473,9 @@ _POOL_DEFAULTS = {"hand": "panda", "seed": 0, "labels": "ground-truth", "grasps_
                   "physics": False}
 _POOL_CHECKS: dict[str, Check] = {
     "category": _category(all_ok=True), **_COMMON_CHECKS,
-    "grasps_per_instance": _whole(1, MAX_COUNT), "top_fraction": _fraction,
-    "opt_instances": _whole(1, MAX_COUNT), "maxeval": _whole(1, MAX_COUNT), "bound": _length,
+    "grasps_per_instance": _whole(1, MAX_GRASPS_PER_INSTANCE), "top_fraction": _fraction,
+    "opt_instances": _whole(1, MAX_OPT_INSTANCES), "maxeval": _whole(1, MAX_EVALUATIONS),
+    "bound": _length,
     "physics": _flag,
 }
 """The parameters of ``evaluate`` and ``weights_fit`` and their checks."""

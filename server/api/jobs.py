@@ -10,7 +10,7 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Path, Query
 
-from server.api.deps import AUTH_RESPONSES, Robot, StoreDep, Tutor, Unavailable
+from server.api.deps import AUTH_RESPONSES, Robot, SettingsDep, StoreDep, Tutor, Unavailable
 from server.api.models import ErrorOut, JobIn, JobOut, job_out
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], responses=AUTH_RESPONSES)
@@ -29,12 +29,17 @@ def _runner():
 
 
 @router.post("", response_model=JobOut, status_code=202,
-             responses={422: {"model": ErrorOut}, 503: {"model": ErrorOut}})
-def start_job(body: JobIn, store: StoreDep, _: Tutor) -> JobOut:
-    """Start a ``templates_build`` or ``evaluate`` job; poll ``GET /jobs/{id}`` for progress."""
+             responses={422: {"model": ErrorOut}, 429: {"model": ErrorOut},
+                        503: {"model": ErrorOut}})
+def start_job(body: JobIn, store: StoreDep, settings: SettingsDep, _: Tutor) -> JobOut:
+    """Start a ``templates_build`` or ``evaluate`` job; poll ``GET /jobs/{id}`` for progress.
+
+    At most ``PARTGRASP_MAX_RUNNING_JOBS`` jobs are queued or running: beyond, 429 with
+    ``Retry-After`` (nothing is recorded; the job is not queued)."""
     runner = _runner()
     try:
-        job_id = runner.start_job(store.path, body.kind, dict(body.params))
+        job_id = runner.start_job(store.path, body.kind, dict(body.params),
+                                  max_running=settings.max_running_jobs)
     except (KeyError, TypeError) as exc:  # e.g. an unknown category or a list for a number
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         raise ValueError(f"bad {body.kind} params: {message}") from None

@@ -111,7 +111,7 @@ def cmd_jobs_list(args: argparse.Namespace) -> int:
 def cmd_jobs_cancel(args: argparse.Namespace) -> int:
     from server import jobs
 
-    s = jobs.cancel_job(store_home(args), args.id)
+    s = jobs.cancel_job(store_home(args), args.id, wait=True)  # a detached runner: until gone
     print(f"job {s['id']}: {s['status']}" + (" (cancel requested)" if s["status"] == "running"
                                             else ""))
     return 0
@@ -134,7 +134,9 @@ def add_parsers(sub: Subparsers) -> None:
     """``jobs list|cancel|resume``."""
     jsub = group(sub, "jobs", help="list, cancel or resume background jobs")
     command(jsub, "list", cmd_jobs_list, help="jobs with status and progress")
-    c = command(jsub, "cancel", cmd_jobs_cancel, help="ask a job to stop")
+    c = command(jsub, "cancel", cmd_jobs_cancel,
+                help="stop a job: a queued one at once, a detached runner and its workers "
+                     "within seconds (SIGTERM, then SIGKILL)")
     c.add_argument("id", type=int)
     c = command(jsub, "resume", cmd_jobs_resume,
                 help="resume a job whose process died (checkpointed units are kept)")

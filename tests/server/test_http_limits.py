@@ -194,6 +194,11 @@ def test_422s_do_not_echo_large_inputs(api):
     assert r.status_code == 422 and len(r.content) < 2_000
     (err,) = r.json()["detail"]
     assert err["input"].startswith('"vvvv') and err["input"].endswith("more characters)")
+    r = api.post("/api/v1/jobs", "tutor", json={"kind": "templates_build", "params": {
+        "category": "mug", "per_part": list(range(20_000))}})
+    assert r.status_code == 422 and len(r.content) < 1_000
+    assert "per_part must be a whole number from 1 to 200, got [0, 1, 2" in r.json()["detail"]
+    assert api.store.counts()["jobs"] == 0
 
 
 def test_ui_redirects_to_the_configured_address_not_the_host_header(api):

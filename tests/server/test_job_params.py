@@ -10,7 +10,16 @@ import pytest
 from db.store import open_store
 from planner.templates import OPT
 from server import cli, jobs
-from server.templates import JOB_KINDS, MAX_COUNT, MAX_SEED, ParamsError
+from server.templates import (
+    JOB_KINDS,
+    MAX_BOUND_M,
+    MAX_EVALUATIONS,
+    MAX_GRASPS_PER_INSTANCE,
+    MAX_OPT_INSTANCES,
+    MAX_PER_PART,
+    MAX_SEED,
+    ParamsError,
+)
 
 
 def test_defaults_are_filled_in():
@@ -25,8 +34,10 @@ def test_defaults_are_filled_in():
 
 
 @pytest.mark.parametrize("kind, params", [
-    ("templates_build", {"category": "hammer", "per_part": 1, "seed": MAX_SEED,
-                         "optimize": True, "maxeval": MAX_COUNT, "bound": 1}),
+    ("templates_build", {"category": "hammer", "per_part": MAX_PER_PART, "seed": MAX_SEED,
+                         "optimize": True, "maxeval": MAX_EVALUATIONS, "bound": MAX_BOUND_M}),
+    ("evaluate", {"category": "all", "grasps_per_instance": MAX_GRASPS_PER_INSTANCE,
+                  "opt_instances": MAX_OPT_INSTANCES, "maxeval": MAX_EVALUATIONS}),
     ("evaluate", {"category": "mug", "top_fraction": 1, "grasps_per_instance": 1,
                   "labels": "stored", "physics": True, "bound": 0.02}),
     ("weights_fit", {"category": "hammer", "opt_instances": 1, "top_fraction": 1e-3}),
@@ -44,8 +55,14 @@ BAD = [
     ("templates_build", {"category": ["mug"]}, "category must be a category name, got ['mug']"),
     ("templates_build", {"category": "all"}, "unknown category 'all'"),
     ("templates_build", {"category": "mug", "per_part": 0}, "per_part must be a whole number "
-                                                            "from 1 to 10000, got 0"),
-    ("templates_build", {"category": "mug", "per_part": 10_001}, "got 10001"),
+                                                            "from 1 to 200, got 0"),
+    ("templates_build", {"category": "mug", "per_part": 201}, "from 1 to 200, got 201"),
+    ("templates_build", {"category": "mug", "per_part": 10_000}, "got 10000"),
+    ("templates_build", {"category": "mug", "per_part": list(range(10**6))},
+     "per_part must be a whole number from 1 to 200, got [0, 1, 2, 3, 4, 5, ...]"),
+    ("templates_build", {"category": "mug", "maxeval": 501}, "maxeval must be a whole number "
+                                                             "from 1 to 500, got 501"),
+    ("templates_build", {"category": "mug", "bound": 0.2}, "at most 0.1, got 0.2"),
     ("templates_build", {"category": "mug", "per_part": [1]}, "per_part must be a whole number"),
     ("templates_build", {"category": "mug", "per_part": "3"}, "per_part must be a whole number"),
     ("templates_build", {"category": "mug", "per_part": 2.5}, "per_part must be a whole number"),
@@ -91,7 +108,9 @@ BAD = [
     ("weights_fit", {"category": "teapot"}, "unknown category 'teapot'"),
     ("weights_fit", {"labels": None}, "labels must be one of"),
     ("weights_fit", {"opt_instances": -1}, "opt_instances must be a whole number from 1 to "
-                                           "10000, got -1"),
+                                           "100, got -1"),
+    ("evaluate", {"category": "mug", "grasps_per_instance": 51}, "from 1 to 50, got 51"),
+    ("evaluate", {"category": "mug", "opt_instances": 101}, "from 1 to 100, got 101"),
     ("weights_fit", {"grasps_per_instance": "2"}, "grasps_per_instance must be a whole number"),
     ("weights_fit", None, "weights_fit params must be a mapping of names to values, got NoneType"),
 ]
@@ -110,7 +129,7 @@ def test_bad_params_are_one_clear_value_error(kind, params, words):
 
 def test_bad_params_store_no_job_and_the_cli_says_which(tmp_path, capsys):
     home = tmp_path / "home"
-    with pytest.raises(ValueError, match="per_part must be a whole number from 1 to 10000, "
+    with pytest.raises(ValueError, match="per_part must be a whole number from 1 to 200, "
                                          "got 0"):
         jobs.create_job(home, "templates_build", {"category": "mug", "per_part": 0})
     code = cli.main(["--home", str(home), "templates", "build", "--category", "mug",

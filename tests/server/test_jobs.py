@@ -143,6 +143,9 @@ def test_background_jobs_get_the_workers_and_ray_address_asked_for(tmp_path, mon
         def __init__(self, argv, **kw):
             started.append(argv)
 
+        def wait(self):  # what the reaper thread calls
+            return 0
+
     monkeypatch.setattr(jobs.subprocess, "Popen", Popen)
     assert cli.main(["--home", str(home), "weights", "fit", "--background", "--workers", "0",
                      "--ray-address", "10.0.0.1:6379"]) == 0
