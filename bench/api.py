@@ -38,8 +38,14 @@ before and 5 s after, and the ``/health`` latencies during the burst.
     python -m bench.api                       # defaults: 50 clients, 3000 queries
     python -m bench.api --only templates --modes open   # the headline figure alone
     python -m bench.api --clients 50 --requests 3000 --rate 2 --mesh-requests 8
+A fourth, ``--slowloris N``, opens N connections that never finish their
+request (half a head, a body cut short, nothing at all) from ``--sources``
+loopback addresses, then times ``/health`` from another address and from
+one of theirs, and waits until the server has closed every one of them.
+
     python -m bench.api --cloud-burst 50 --home /work/homes/demo
     PARTGRASP_MAX_HEAVY_REQUESTS=50 python -m bench.api --cloud-burst 50 --home ...  # no limit
+    python -m bench.api --slowloris 1100 --sources 1
 """
 
 from __future__ import annotations
@@ -450,6 +456,75 @@ def cloud_burst(home: Path, n: int) -> None:
             proc.wait(timeout=60)
 
 
+_HALF_SENT = (b"GET /api/v1/hands HTTP/1.1\r\nHost: x\r\nX-API-Key: pg_",
+              b"POST /api/v1/objects HTTP/1.1\r\nHost: x\r\nContent-Length: 5000\r\n\r\n--b",
+              b"")
+
+
+def _health_once(port: int, source: str) -> tuple[int, float]:
+    """``(status, seconds)`` of one ``GET /health`` sent from the loopback address ``source``."""
+    t0 = time.monotonic()
+    with socket.create_connection(("127.0.0.1", port), timeout=120,
+                                  source_address=(source, 0)) as s:
+        s.sendall(b"GET /health HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        data = b""
+        while chunk := s.recv(65536):
+            data += chunk
+    return int(data.split()[1]), time.monotonic() - t0
+
+
+def slowloris(n: int, sources: int) -> None:
+    """N never-finished requests; /health meanwhile; time until the server dropped them all."""
+    import selectors
+    from collections import Counter
+
+    with tempfile.TemporaryDirectory(prefix="partgrasp-slow-") as tmp:
+        port = _free_port()
+        proc = start_server(Path(tmp), port)
+        try:
+            t0 = time.monotonic()
+            conns = []
+            for i in range(n):
+                src = f"127.0.1.{1 + i % sources}"
+                s = socket.create_connection(("127.0.0.1", port), timeout=30,
+                                             source_address=(src, 0))
+                if _HALF_SENT[i % 3]:
+                    s.sendall(_HALF_SENT[i % 3])
+                s.setblocking(False)
+                conns.append(s)
+            print(f"{n} half-sent connections from {sources} address(es) opened in "
+                  f"{time.monotonic() - t0:.1f} s; load {os.getloadavg()[0]:.2f}")
+            for who in ("127.0.0.2", "127.0.1.1"):
+                status, dt = _health_once(port, who)
+                print(f"  /health from {who} meanwhile: {status} in {dt * 1e3:.0f} ms")
+            sel = selectors.DefaultSelector()
+            for s in conns:
+                sel.register(s, selectors.EVENT_READ, [b""])
+            answers, closed_at = Counter(), []
+            while len(closed_at) < n and time.monotonic() - t0 < 600:
+                for key, _ in sel.select(timeout=1.0):
+                    try:
+                        chunk = key.fileobj.recv(65536)
+                    except OSError:
+                        chunk = b""
+                    if chunk:
+                        key.data[0] += chunk
+                        continue
+                    head = key.data[0].split(b"\r\n", 1)[0].split()
+                    answers[int(head[1]) if len(head) > 1 else "reset"] += 1
+                    closed_at.append(time.monotonic() - t0)
+                    sel.unregister(key.fileobj)
+                    key.fileobj.close()
+            refused = sorted(t for t in closed_at if t < 5.0)
+            print(f"  answers: {dict(answers)}; {len(refused)} closed within 5 s, the last of "
+                  f"all after {max(closed_at):.1f} s")
+            status, dt = _health_once(port, "127.0.1.1")
+            print(f"  /health afterwards from 127.0.1.1: {status} in {dt * 1e3:.0f} ms")
+        finally:
+            proc.terminate()
+            proc.wait(timeout=60)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--clients", type=int, default=50)
@@ -472,7 +547,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--home", type=Path, default=None,
                    help="--cloud-burst: the store to copy (with templates; default "
                         "$PARTGRASP_HOME)")
+    p.add_argument("--slowloris", type=int, default=0, metavar="N",
+                   help="instead: N connections that never finish a request; /health meanwhile")
+    p.add_argument("--sources", type=int, default=1,
+                   help="--slowloris: loopback addresses the connections come from")
     args = p.parse_args(argv)
+    if args.slowloris:
+        slowloris(args.slowloris, args.sources)
+        return 0
     if args.cloud_burst:
         from db.store import default_home
 

@@ -100,7 +100,8 @@ def _uvicorn_server(app, on_ready=None, *, freeze: bool = False):
                 on_ready(bound_port(self))
 
     http = protocol(read_timeout_s=settings.request_timeout_s,
-                    max_connections=settings.max_connections)
+                    max_connections=settings.max_connections,
+                    max_per_client=settings.max_connections_per_client)
     config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="on",
                             http=http, timeout_keep_alive=settings.keep_alive_s)
     return Server(config)

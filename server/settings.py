@@ -24,6 +24,8 @@ variable                       meaning                            default
                                (the app's own time per request)
 ``PARTGRASP_MAX_CONNECTIONS``  open HTTP connections; beyond,     ``256``
                                503 + ``Retry-After`` at once
+``PARTGRASP_MAX_CONNECTIONS_PER_CLIENT`` open connections from    ``64``
+                               one client address; beyond, 503
 ``PARTGRASP_REQUEST_TIMEOUT_S`` time to receive a request's head  ``30``
                                and body; beyond, 408 and closed
 ``PARTGRASP_KEEP_ALIVE_S``     idle time of a keep-alive          ``5``
@@ -83,6 +85,9 @@ class Settings(BaseSettings):
     max_connections: int = Field(
         default=256, ge=1, le=100_000,
         description="open HTTP connections; a connection beyond is answered 503 and closed")
+    max_connections_per_client: int = Field(
+        default=64, ge=1, le=100_000,
+        description="open HTTP connections from one client address (503 beyond)")
     request_timeout_s: float = Field(
         default=30.0, gt=0, le=3600,
         description="time to receive a request's head and body (408 and closed beyond)")

@@ -65,6 +65,21 @@ def test_half_sent_requests_are_dropped_after_the_timeout_and_the_api_stays_up(t
         assert r.status_code == 200 and r.json()["status"] == "ok"
 
 
+def test_one_client_holding_its_connections_does_not_keep_others_out(tmp_path):
+    settings = make_settings(tmp_path, request_timeout_s=60, max_connections_per_client=5)
+    with BackgroundServer(settings) as srv:
+        held = [_open(srv.port, HALF_SENT[0]) for _ in range(5)]
+        status, body, _ = _status_and_json(_answer(_open(srv.port, b"")))
+        assert status == 503 and "from 127.0.0.1 (more than 5" in body["detail"]
+        other = socket.create_connection(("127.0.0.1", srv.port), timeout=30,
+                                         source_address=("127.0.0.2", 0))
+        other.sendall(b"GET /health HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        status, body, _ = _status_and_json(_answer(other))
+        assert status == 200 and body["status"] == "ok"
+        for s in held:
+            s.close()
+
+
 def test_a_request_that_arrives_in_time_is_served_and_a_huge_head_is_refused(tmp_path):
     settings = make_settings(tmp_path, request_timeout_s=30)
     with BackgroundServer(settings) as srv:
