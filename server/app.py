@@ -41,7 +41,16 @@ from starlette.requests import ClientDisconnect
 
 from db import AlreadyExists, NotFound, Store, StoreDamaged, VersionConflict
 from db.faults import classify
-from server.api.deps import Busy, PayloadTooLarge, Slots, Unavailable, busy, heavy_by_head
+from server.api.deps import (
+    HOLDS_HEAVY_SLOT,
+    Busy,
+    PayloadTooLarge,
+    Slots,
+    Unavailable,
+    busy,
+    heavy_by_head,
+)
+from server.auth import HEADER, NO_KEY, authenticate
 from server.health import HealthCheck
 from server.jobs import TooManyJobs
 from server.settings import Settings
@@ -138,28 +147,45 @@ class BodyLimit:
 
 
 class HeavyGate:
-    """ASGI middleware: while every heavy slot is taken, refuse a request that is heavy by its
-    head (``server.api.deps.heavy_by_head``) with 503 and ``Retry-After`` before reading it.
+    """ASGI middleware: a request heavy by its head (``server.api.deps.heavy_by_head``: a
+    large transfer body, an upload) takes its heavy slot before its body is read.
 
-    Fifty 1 MB clouds would otherwise each be read and parsed as JSON on the
-    event loop (seconds of it on a busy machine, ``/health`` waiting behind)
-    only to be refused by the slot dependency. It takes no slot itself: the
-    dependency does, after the key check.
+    Its key is checked first (401 without reading the body: a caller without
+    a key cannot make the server read and parse megabytes), then a slot is
+    taken for the whole request or it is refused with 503 and ``Retry-After``.
+    Fifty 1 MB clouds arriving together were otherwise all read and parsed as
+    JSON on the event loop (seconds of it on a busy machine, ``/health``
+    waiting behind) before the slot dependency refused 48 of them. Requests
+    heavy only by their parsed body (a small mesh, ``simulate``) take their
+    slot in ``server.api.deps.heavy_slot``.
     """
 
     def __init__(self, app) -> None:
         self.app = app
 
     async def __call__(self, scope, receive, send) -> None:
-        if scope["type"] == "http":
-            slots = scope["app"].state.heavy_slots if "app" in scope else None
-            if (slots is not None and slots.in_use >= slots.n and heavy_by_head(
-                    scope["method"], scope["path"], dict(scope.get("headers") or ()))):
-                refusal = busy(slots)
-                await _send_json(send, 503, {"detail": str(refusal)},
-                                 headers=[(b"retry-after", b"%d" % refusal.retry_after_s)])
+        if scope["type"] != "http" or not heavy_by_head(
+                scope["method"], scope["path"], headers := dict(scope.get("headers") or ())):
+            await self.app(scope, receive, send)
+            return
+        state = scope["app"].state
+        if state.settings.auth:
+            key = headers.get(HEADER.lower().encode())
+            if authenticate(state.store(), key.decode("latin-1") if key else None) is None:
+                await _send_json(send, 401, {"detail": NO_KEY},
+                                 headers=[(b"www-authenticate", HEADER.encode())])
                 return
-        await self.app(scope, receive, send)
+        slots: Slots = state.heavy_slots
+        if not slots.take():
+            refusal = busy(slots)
+            await _send_json(send, 503, {"detail": str(refusal)},
+                             headers=[(b"retry-after", b"%d" % refusal.retry_after_s)])
+            return
+        scope[HOLDS_HEAVY_SLOT] = True
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            slots.give_back()
 
 
 class ServerTiming:

@@ -30,6 +30,8 @@ HEADER = "X-API-Key"
 KEY_PREFIX = "pg_"
 ROLE_RANK = {role: rank for rank, role in enumerate(API_ROLES)}
 """robot 0 < tutor 1 < admin 2 (``db.rows.API_ROLES`` is in that order)."""
+NO_KEY = f"missing or invalid API key: send a valid key in the {HEADER} header"
+"""The 401 message."""
 
 
 @dataclass(frozen=True)
@@ -95,7 +97,7 @@ def require(role: str) -> Callable[..., Awaitable[Principal]]:
         if principal is None:
             raise HTTPException(
                 status_code=401,
-                detail=f"missing or invalid API key: send a valid key in the {HEADER} header",
+                detail=NO_KEY,
                 headers={"WWW-Authenticate": HEADER},
             )
         if not principal.allows(role):

@@ -81,6 +81,8 @@ HEAVY_RETRY_AFTER_S = 1
 """``Retry-After`` of a heavy request refused because all slots are taken, seconds."""
 
 
+HOLDS_HEAVY_SLOT = "partgrasp.heavy_slot"
+"""ASGI scope key set by ``server.app.HeavyGate`` on a request that holds its slot already."""
 LIGHT_BODY_BYTES = 64 * 1024
 """A transfer body up to this size may be light (fitted primitives); a larger one is heavy."""
 HEAVY_PATHS = ("/api/v1/transfer", "/api/v1/transfer/upload", "/api/v1/objects")
@@ -131,10 +133,10 @@ async def heavy_slot(request: Request, _: Robot) -> AsyncIterator[None]:
     every answer late). Light requests pass untouched. Runs after the key
     check, so requests without a valid key never hold a slot; the body was
     read (within the request timeout) before, so a slow sender does not either.
-    ``server.app.HeavyGate`` refuses large bodies earlier, before they are read,
-    while no slot is free.
+    ``server.app.HeavyGate`` takes the slot of a request heavy by its head
+    (a large body, an upload) earlier, before the body is read.
     """
-    if not await _is_heavy(request):
+    if request.scope.get(HOLDS_HEAVY_SLOT) or not await _is_heavy(request):
         yield
         return
     slots: Slots = request.app.state.heavy_slots

@@ -57,10 +57,13 @@ def test_half_sent_requests_are_dropped_after_the_timeout_and_the_api_stays_up(t
             status, body, head = _status_and_json(_answer(s))
             assert status == 503 and b"retry-after: 1" in head
             assert "too many open connections" in body["detail"]
-        for s in held:  # each is answered 408 (JSON) and closed once its time is up
+        for i, s in enumerate(held):  # each is answered (JSON) and closed once its time is up
             status, body, head = _status_and_json(_answer(s))
-            assert status == 408 and b"content-type: application/json" in head
-            assert "not received within 1.5 s" in body["detail"]
+            assert b"content-type: application/json" in head
+            if HALF_SENT[i % 3].startswith(b"POST"):  # an upload without a key: 401 at once
+                assert status == 401
+            else:
+                assert status == 408 and "not received within 1.5 s" in body["detail"]
         r = httpx.get(srv.url + "health", timeout=30)
         assert r.status_code == 200 and r.json()["status"] == "ok"
 
@@ -172,13 +175,17 @@ def test_heavy_requests_beyond_the_limit_get_503_with_retry_after(tmp_path, bloc
         assert "PARTGRASP_MAX_HEAVY_REQUESTS" in r.json()["detail"]
         r = httpx.post(srv.url + "api/v1/transfer", json=MESH, timeout=30)  # no key
         assert r.status_code == 401  # a caller without a key never reaches a slot
-        # a large body is refused from its head, before any of it is read
-        s = _open(srv.port, b"POST /api/v1/transfer HTTP/1.1\r\nHost: x\r\n"
-                            b"Content-Type: application/json\r\nContent-Length: 9000000\r\n\r\n")
-        status, body, head = _status_and_json(s.recv(65536))
-        s.close()
-        assert status == 503 and b"retry-after: 1" in head
-        assert "PARTGRASP_MAX_HEAVY_REQUESTS" in body["detail"]
+        # a large body is refused from its head, before any of it is read or parsed: 503
+        # while the slots are taken, 401 without a valid key (whatever the slots)
+        big = (b"POST /api/v1/transfer HTTP/1.1\r\nHost: x\r\nContent-Type: application/json"
+               b"\r\nContent-Length: 9000000\r\n")
+        for extra, expected in ((b"X-API-Key: " + key[HEADER].encode() + b"\r\n", 503),
+                                (b"", 401), (b"X-API-Key: pg_nope\r\n", 401)):
+            s = _open(srv.port, big + extra + b"\r\n")
+            status, body, head = _status_and_json(s.recv(65536))
+            s.close()
+            assert status == expected, body
+        assert srv.app.state.heavy_slots.in_use == 2
         release.set()
         for t in threads:
             t.join(120)
