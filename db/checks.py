@@ -15,7 +15,11 @@ from collections.abc import Callable, Iterable
 import numpy as np
 
 from db import codec
+from db.faults import check_lines
 from planner.categories import FUNCTIONAL_LABELS
+
+FIRST_FINDINGS = 10
+"""Findings of the limited integrity check run when the full one aborts."""
 
 _LABELS_SQL = "(" + ", ".join(f"'{label}'" for label in FUNCTIONAL_LABELS) + ")"
 
@@ -44,9 +48,22 @@ def check_connection(conn: sqlite3.Connection) -> list[str]:
 
 
 def _integrity(conn: sqlite3.Connection) -> Iterable[str]:
-    for (msg,) in conn.execute("PRAGMA integrity_check").fetchall():
+    try:
+        rows = conn.execute("PRAGMA integrity_check").fetchall()
+    except sqlite3.DatabaseError as exc:
+        # Some damage makes the full check abort; a check that stops after its first
+        # findings often finishes and says where the damage is.
+        rows = [(f"the full integrity_check stopped: {exc}",)]
+        for limit in (FIRST_FINDINGS, 1):
+            try:
+                rows[:0] = conn.execute(f"PRAGMA integrity_check({limit})").fetchall()
+                break
+            except sqlite3.DatabaseError:
+                continue
+    for (msg,) in rows:
         if msg != "ok":
-            yield f"integrity_check: {msg}"
+            for line in check_lines(msg):
+                yield f"integrity_check: {line}"
 
 
 def _foreign_keys(conn: sqlite3.Connection) -> Iterable[str]:

@@ -97,7 +97,17 @@ def quick_check(path: str | Path, *, max_errors: int = 10) -> list[str]:
         return [str(exc)]
     finally:
         conn.close()
-    return [str(r[0]) for r in rows if r[0] != "ok"]
+    return [line for r in rows if r[0] != "ok" for line in check_lines(str(r[0]))]
+
+
+def check_lines(message: str) -> list[str]:
+    """The findings in one row of ``PRAGMA quick_check`` / ``integrity_check`` output.
+
+    SQLite may pack several findings into one row, one per line, under a
+    ``*** in database main ***`` heading; each finding becomes one line here.
+    """
+    return [ln.strip() for ln in message.splitlines()
+            if ln.strip() and not ln.strip().startswith("***")]
 
 
 @dataclass(frozen=True)

@@ -163,8 +163,8 @@ class Store:
             fault = faults.classify(exc)
             if fault is not None and fault.kind == "damaged":
                 raise faults.StoreDamaged(
-                    f"{self.path} cannot be read: {exc} (not a PartGrasp database, or damaged; "
-                    "partgrasp db check lists the damage)") from None
+                    f"{self.path} cannot be read: {exc} (not a PartGrasp database, or "
+                    "damaged)") from None
             raise
         except BaseException:
             self._conn.close()
@@ -504,7 +504,7 @@ class Store:
         if codec.sha256_hex(data) != r["mesh_sha256"]:
             raise faults.StoreDamaged(
                 f"the stored mesh of object {object_id} does not match its sha256 "
-                f"{r['mesh_sha256'][:12]}: the store is damaged (partgrasp db check lists it)")
+                f"{r['mesh_sha256'][:12]}")
         return data
 
     def delete_object(self, object_id: int) -> None:

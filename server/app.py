@@ -169,6 +169,9 @@ class HeavyGate:
             await self.app(scope, receive, send)
             return
         state = scope["app"].state
+        if _declared_length(headers) > state.settings.max_upload_bytes:
+            await self.app(scope, receive, send)  # BodyLimit's 413 says more than a 401
+            return
         if state.settings.auth:
             key = headers.get(HEADER.lower().encode())
             if authenticate(state.store(), key.decode("latin-1") if key else None) is None:
@@ -216,6 +219,14 @@ class ServerTiming:
             await send(message)
 
         await self.app(scope, receive, timed_send)
+
+
+def _declared_length(headers: dict[bytes, bytes]) -> int:
+    """The request's ``Content-Length`` (0 if absent or not a number)."""
+    try:
+        return int(headers.get(b"content-length", b"0"))
+    except ValueError:
+        return 0
 
 
 def _too_large(limit: int) -> dict:
@@ -315,7 +326,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.ui_url = None  # set by server.serve when the labelling UI runs
     app.state.template_pages = PageCache()
     app.state.heavy_slots = Slots(settings.max_heavy_requests)
-    app.state.health = health_check
     app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes)
     app.add_middleware(HeavyGate)  # outside BodyLimit: a refused body is not even buffered
     if settings.server_timing:

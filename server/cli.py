@@ -114,8 +114,8 @@ def _store_fault(exc: Exception) -> str | None:
     fault = classify(exc)
     if fault is None:
         return None
-    if isinstance(exc, StoreDamaged):  # its message names the file and what to do
-        return fault.message
+    if isinstance(exc, StoreDamaged):  # its message names the file or the row
+        return f"{fault.message} (partgrasp db check lists the damage)"
     return {
         "damaged": "the store cannot be read: {} (partgrasp db check lists the damage)",
         "full": "the store cannot be written: {} (free some disk space)",

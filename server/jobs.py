@@ -302,19 +302,35 @@ def _signal_group(group: int, sig: int) -> None:
         pass
 
 
-def group_processes(group: int) -> list[int]:
-    """Pids of the live (not zombie) processes of process group ``group`` (Linux ``/proc``)."""
+def _processes() -> list[tuple[int, str, int, int]] | None:
+    """``(pid, state, ppid, process group)`` of every process (Linux ``/proc``; None elsewhere)."""
+    proc = Path("/proc")
+    if not proc.is_dir():
+        return None
     out = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if fields[0] != "Z" and int(fields[2]) == group:  # state, ppid, pgrp
-            out.append(int(entry.name))
+    for entry in proc.iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+                out.append((int(entry.name), fields[0], int(fields[1]), int(fields[2])))
+            except (OSError, ValueError, IndexError):  # it ended meanwhile
+                continue
     return out
+
+
+def group_processes(group: int) -> list[int]:
+    """Pids of the live (not zombie) processes of process group ``group``.
+
+    Without ``/proc``: ``[group]`` while the group has any process, else ``[]``.
+    """
+    table = _processes()
+    if table is None:
+        try:
+            os.killpg(group, 0)
+        except (ProcessLookupError, PermissionError):
+            return []
+        return [group]
+    return [pid for pid, state, _, pgrp in table if pgrp == group and state != "Z"]
 
 
 def _finish_cancel(store_path: str | Path, job_id: int, group: int, grace_s: float) -> None:
@@ -478,15 +494,11 @@ def _run_phases(store, job_id: int, spec, done: dict, progress: Progress | None,
 
 
 def _kill_tree(pids: list[int]) -> None:
-    """SIGKILL processes and all their descendants (a worker's forked helpers too)."""
+    """SIGKILL processes and all their descendants (a worker's forked helpers too; without
+    ``/proc`` the processes alone)."""
     children: dict[int, list[int]] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, ValueError, IndexError):
-                continue
-            children.setdefault(ppid, []).append(int(entry.name))
+    for pid, _, ppid, _ in _processes() or ():
+        children.setdefault(ppid, []).append(pid)
     todo, seen = list(pids), set()
     while todo:
         pid = todo.pop()

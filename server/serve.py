@@ -133,9 +133,8 @@ def check_store(settings: Settings) -> None:
     problems = quick_check(path)
     if problems:
         more = f" and {len(problems) - 1} more" if len(problems) > 1 else ""
-        raise StoreDamaged(
-            f"{path} fails PRAGMA quick_check: {problems[0]}{more}; partgrasp db check lists "
-            "the damage (serve --skip-db-check serves it anyway)")
+        raise StoreDamaged(f"{path} fails PRAGMA quick_check: {problems[0]}{more}; "
+                           "serve --skip-db-check serves it anyway")
 
 
 def bound_port(server) -> int:

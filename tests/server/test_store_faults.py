@@ -87,9 +87,9 @@ def test_db_check_reports_a_damaged_page_as_findings(sound, tmp_path, capsys):
     assert code == 1 and err == "", err
     lines = out.splitlines()
     assert lines[-1].endswith("problem(s)")
-    assert any(ln.startswith("problem: integrity check: SQLite could not read")
-               and "malformed" in ln for ln in lines), out
-    assert any(ln.startswith("problem: meshes check:") for ln in lines), out
+    page = offset // size + 1
+    assert f"problem: integrity_check: Page {page}: btreeInitPage() returns error code 11" in lines
+    assert any(ln.startswith("problem: meshes check:") and "malformed" in ln for ln in lines)
     assert not any(ln.startswith("problem: objects check") for ln in lines)  # objects read fine
     assert quick_check(db_file) != []
 
