@@ -15,23 +15,58 @@ from collections.abc import Callable, Iterable
 import numpy as np
 
 from db import codec
+from db.faults import check_lines
 from planner.categories import FUNCTIONAL_LABELS
+
+FIRST_FINDINGS = 10
+"""Findings of the limited integrity check run when the full one aborts."""
 
 _LABELS_SQL = "(" + ", ".join(f"'{label}'" for label in FUNCTIONAL_LABELS) + ")"
 
 
 def check_connection(conn: sqlite3.Connection) -> list[str]:
-    """Run every check on ``conn`` and return the problems found."""
+    """Run every check on ``conn`` and return the problems found.
+
+    A check that cannot read its tables (a damaged page, a truncated file)
+    becomes one problem naming the check and SQLite's error; the other checks
+    still run, so the list shows all the damage that can be seen.
+    """
     problems: list[str] = []
     for check in _CHECKS:
-        problems.extend(check(conn))
+        found: list[str] = []
+        try:
+            for problem in check(conn):
+                found.append(problem)
+        except sqlite3.DatabaseError as exc:
+            found.append(f"{check.__name__.lstrip('_')} check: SQLite could not read the "
+                         f"data ({exc})")
+        except (ValueError, TypeError) as exc:  # bytes SQLite returned but nothing can decode
+            found.append(f"{check.__name__.lstrip('_')} check: undecodable data "
+                         f"({type(exc).__name__}: {exc})")
+        problems.extend(found)
     return problems
 
 
-def _sqlite(conn: sqlite3.Connection) -> Iterable[str]:
-    for (msg,) in conn.execute("PRAGMA integrity_check").fetchall():
+def _integrity(conn: sqlite3.Connection) -> Iterable[str]:
+    try:
+        rows = conn.execute("PRAGMA integrity_check").fetchall()
+    except sqlite3.DatabaseError as exc:
+        # Some damage makes the full check abort; a check that stops after its first
+        # findings often finishes and says where the damage is.
+        rows = [(f"the full integrity_check stopped: {exc}",)]
+        for limit in (FIRST_FINDINGS, 1):
+            try:
+                rows[:0] = conn.execute(f"PRAGMA integrity_check({limit})").fetchall()
+                break
+            except sqlite3.DatabaseError:
+                continue
+    for (msg,) in rows:
         if msg != "ok":
-            yield f"integrity_check: {msg}"
+            for line in check_lines(msg):
+                yield f"integrity_check: {line}"
+
+
+def _foreign_keys(conn: sqlite3.Connection) -> Iterable[str]:
     for table, rowid, parent, fkid in conn.execute("PRAGMA foreign_key_check").fetchall():
         yield f"{table} row {rowid}: foreign key {fkid} refers to a missing {parent} row"
 
@@ -261,5 +296,6 @@ def _is_str_list(text: str) -> bool:
 
 
 _CHECKS: tuple[Callable[[sqlite3.Connection], Iterable[str]], ...] = (
-    _sqlite, _blob_types, _meshes, _objects, _segmentations, _parts, _grasps, _templates, _service,
+    _integrity, _foreign_keys, _blob_types, _meshes, _objects, _segmentations, _parts, _grasps,
+    _templates, _service,
 )

@@ -54,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from db import codec, migrate
+from db import codec, faults, migrate
 from db.rows import (
     API_ROLES,
     JOB_STATUSES,
@@ -103,7 +103,7 @@ def open_store(home: str | Path | None = None) -> Store:
     ``home`` defaults to ``default_home()``.
     """
     folder = Path(home).expanduser() if home is not None else default_home()
-    folder.mkdir(parents=True, exist_ok=True)
+    folder.mkdir(parents=True, exist_ok=True, mode=0o700)  # the mode applies if it is new
     return Store(folder / DB_FILENAME)
 
 
@@ -166,6 +166,7 @@ class Store:
         self._clock = clock
         self._lock = threading.RLock()
         self._savepoints = 0
+        _create_private(self.path)
         self._conn = sqlite3.connect(
             str(self.path), isolation_level=None, check_same_thread=False, timeout=busy_timeout_s
         )
@@ -177,6 +178,14 @@ class Store:
                 logger.warning("journal_mode is %s, not WAL, for %s", mode, self.path)
             self._conn.execute("PRAGMA synchronous = NORMAL")
             migrate.migrate(self._conn)
+        except sqlite3.DatabaseError as exc:
+            self._conn.close()
+            fault = faults.classify(exc)
+            if fault is not None and fault.kind == "damaged":
+                raise faults.StoreDamaged(
+                    f"{self.path} cannot be read: {exc} (not a PartGrasp database, or "
+                    "damaged)") from None
+            raise
         except BaseException:
             self._conn.close()
             raise
@@ -256,8 +265,9 @@ class Store:
                 try:
                     yield self
                 except BaseException:
-                    self._conn.execute(f"ROLLBACK TO {name}")
-                    self._conn.execute(f"RELEASE {name}")
+                    if self._conn.in_transaction:  # see below: SQLite may have rolled back
+                        self._conn.execute(f"ROLLBACK TO {name}")
+                        self._conn.execute(f"RELEASE {name}")
                     raise
                 else:
                     self._conn.execute(f"RELEASE {name}")
@@ -268,10 +278,18 @@ class Store:
                 try:
                     yield self
                 except BaseException:
-                    self._conn.execute("ROLLBACK")
+                    # After SQLITE_FULL, IOERR, NOMEM or BUSY SQLite may already have rolled
+                    # the whole transaction back; a second ROLLBACK would raise and hide why.
+                    if self._conn.in_transaction:
+                        self._conn.execute("ROLLBACK")
                     raise
                 else:
-                    self._conn.execute("COMMIT")
+                    try:
+                        self._conn.execute("COMMIT")
+                    except BaseException:  # e.g. the disk filled while the WAL was written
+                        if self._conn.in_transaction:  # never leave it open for later calls
+                            self._conn.execute("ROLLBACK")
+                        raise
 
     def _all(self, sql: str, params: Sequence[Any] = ()) -> list[sqlite3.Row]:
         with self._lock:
@@ -532,12 +550,19 @@ class Store:
     def object_mesh_bytes(self, object_id: int) -> bytes:
         """The stored binary PLY of the object's mesh (e.g. to serve it as a file)."""
         r = self._one(
-            "SELECT m.data FROM objects o JOIN meshes m ON m.sha256 = o.mesh_sha256"
+            "SELECT m.data, o.mesh_sha256 FROM objects o JOIN meshes m"
+            " ON m.sha256 = o.mesh_sha256"
             " WHERE o.id = ?", (int(object_id),),
         )
         if r is None:
             raise NotFound(f"no object with id {object_id}")
-        return bytes(r["data"])
+        data = bytes(r["data"])
+        # ~1 ms per MB: cheap beside decoding, and damaged geometry is never handed out
+        if codec.sha256_hex(data) != r["mesh_sha256"]:
+            raise faults.StoreDamaged(
+                f"the stored mesh of object {object_id} does not match its sha256 "
+                f"{r['mesh_sha256'][:12]}")
+        return data
 
     def delete_object(self, object_id: int) -> None:
         """Delete an object with its segmentations, parts and grasps.
@@ -600,12 +625,15 @@ class Store:
                     raise ValueError("sdf must be finite")
                 sdf_blob = codec.float64_to_blob(s)
             now = self._now()
+            # The labels' version continues above every version of the object's other
+            # segmentations, so a version read from one of them never matches this one.
             cur = self._exec(
                 "INSERT INTO segmentations(object_id, mode, params, n_faces, n_segments,"
-                " face_segment, face_sdf, created_at, updated_at)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                " face_segment, face_sdf, version, created_at, updated_at)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, (SELECT COALESCE(MAX(version), 0) + 1"
+                " FROM segmentations WHERE object_id = ?), ?, ?)",
                 (obj.id, mode, codec.to_json(codec.as_mapping(params)), obj.n_faces, n_segments,
-                 codec.int32_to_blob(seg), sdf_blob, now, now),
+                 codec.int32_to_blob(seg), sdf_blob, obj.id, now, now),
             )
             seg_id = int(cur.lastrowid)
             if parts is not None:
@@ -674,6 +702,7 @@ class Store:
             f"{what} {row_id} is at version {r['version']}, not {expected}: "
             "someone saved in between; reload and re-apply",
             current_version=int(r["version"]),
+            current_segmentation_id=int(row_id) if table == "segmentations" else None,
         )
 
     # ------------------------------------------------------------------- parts
@@ -723,6 +752,40 @@ class Store:
                 int(segmentation_id), seg["object_id"], seg["category"], seg["n_segments"], parts
             )
             return int(expected_version) + 1
+
+    def update_current_parts(
+        self,
+        object_id: int,
+        parts: Iterable[Mapping[str, Any] | PartRow],
+        *,
+        expected_version: int,
+        segmentation_id: int | None = None,
+    ) -> SegmentationRow:
+        """Replace the labels of the object's current segmentation; return it as saved.
+
+        ``segmentation_id`` is the segmentation the labels were read from: if
+        the object was re-segmented since, ``VersionConflict`` names the
+        current segmentation and its version, and nothing changes. Without it
+        only the version is compared, which is enough for segmentations stored
+        by this code (their versions continue above those of the object's
+        earlier segmentations, see ``add_segmentation``). The current
+        segmentation is read and updated in one transaction, so a concurrent
+        re-segmentation cannot slip in between. ``NotFound`` for an unknown or
+        unsegmented object; otherwise as ``update_parts``.
+        """
+        with self.transaction():
+            obj = self.get_object(object_id)
+            current = obj.current_segmentation_id
+            if current is None:
+                raise NotFound(f"object {obj.id} is not segmented yet")
+            if segmentation_id is not None and int(segmentation_id) != current:
+                seg = self.get_segmentation(current)
+                raise VersionConflict(
+                    f"object {obj.id} was re-segmented: its current segmentation is {current} "
+                    f"(labels version {seg.version}), not {segmentation_id}; reload and re-apply",
+                    current_version=seg.version, current_segmentation_id=current)
+            self.update_parts(current, parts, expected_version=expected_version)
+            return self.get_segmentation(current)
 
     def _insert_parts(
         self,
@@ -1313,6 +1376,25 @@ class Store:
 
 
 # ------------------------------------------------------------------ helpers
+
+
+def _create_private(path: Path) -> None:
+    """Create a missing database file readable by its owner only (0600).
+
+    SQLite creates the ``-wal`` and ``-shm`` files with the database file's
+    mode, so they are private too. An existing file keeps its mode (logged if
+    others may read it).
+    """
+    if str(path) == ":memory:" or str(path).startswith("file:"):
+        return
+    try:
+        os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+    except FileExistsError:
+        if path.stat().st_mode & 0o077:
+            logger.info("%s may be read by other users (mode %o); chmod 600 it",
+                           path, path.stat().st_mode & 0o777)
+    except OSError:  # e.g. a missing folder: sqlite3.connect reports it
+        pass
 
 
 def _filters(*pairs: tuple[str, Any]) -> tuple[str, list[Any]]:

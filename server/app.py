@@ -9,10 +9,15 @@ Routes
 
 Errors
     Store and core errors become status codes in one place (here):
-    ``NotFound`` 404, ``VersionConflict`` 409 with ``current_version``,
-    ``AlreadyExists`` 409, ``ValueError`` (bad input, e.g. a malformed mesh)
-    422, an oversized body 413. Every error body is ``{"detail": ...}``.
-    Each write is one store transaction, so a refused request stores nothing.
+    ``NotFound`` 404, ``VersionConflict`` 409 with ``current_version`` (and
+    ``current_segmentation_id`` for labels), ``AlreadyExists`` 409,
+    ``ValueError`` (bad input, e.g. a malformed mesh) 422, an oversized body
+    413, too many jobs 429, too many heavy requests 503 (both with
+    ``Retry-After``). Storage faults (:mod:`db.faults`): a damaged store 500,
+    a full disk, a read-only file or a lock held too long 503; anything else
+    unhandled 500. Every error body is JSON ``{"detail": ...}``, with long
+    messages and echoed inputs cut to a few hundred characters. Each write is
+    one store transaction, so a refused request stores nothing.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import html
 import json
 import logging
 import math
+import sqlite3
 import threading
 import time
 from contextlib import asynccontextmanager
@@ -31,9 +37,22 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
+from starlette.requests import ClientDisconnect
 
-from db import AlreadyExists, NotFound, Store, VersionConflict
-from server.api.deps import PayloadTooLarge, Unavailable
+from db import AlreadyExists, NotFound, Store, StoreDamaged, VersionConflict
+from db.faults import classify
+from server.api.deps import (
+    HOLDS_HEAVY_SLOT,
+    Busy,
+    PayloadTooLarge,
+    Slots,
+    Unavailable,
+    busy,
+    heavy_by_head,
+)
+from server.auth import HEADER, NO_KEY, authenticate
+from server.health import HealthCheck
+from server.jobs import TooManyJobs
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -127,6 +146,51 @@ class BodyLimit:
         await self.app(scope, replay, send)
 
 
+class HeavyGate:
+    """ASGI middleware: a request heavy by its head (``server.api.deps.heavy_by_head``: a
+    large transfer body, an upload) takes its heavy slot before its body is read.
+
+    Its key is checked first (401 without reading the body: a caller without
+    a key cannot make the server read and parse megabytes), then a slot is
+    taken for the whole request or it is refused with 503 and ``Retry-After``.
+    Fifty 1 MB clouds arriving together were otherwise all read and parsed as
+    JSON on the event loop (seconds of it on a busy machine, ``/health``
+    waiting behind) before the slot dependency refused 48 of them. Requests
+    heavy only by their parsed body (a small mesh, ``simulate``) take their
+    slot in ``server.api.deps.heavy_slot``.
+    """
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http" or not heavy_by_head(
+                scope["method"], scope["path"], headers := dict(scope.get("headers") or ())):
+            await self.app(scope, receive, send)
+            return
+        state = scope["app"].state
+        if _declared_length(headers) > state.settings.max_upload_bytes:
+            await self.app(scope, receive, send)  # BodyLimit's 413 says more than a 401
+            return
+        if state.settings.auth:
+            key = headers.get(HEADER.lower().encode())
+            if authenticate(state.store(), key.decode("latin-1") if key else None) is None:
+                await _send_json(send, 401, {"detail": NO_KEY},
+                                 headers=[(b"www-authenticate", HEADER.encode())])
+                return
+        slots: Slots = state.heavy_slots
+        if not slots.take():
+            refusal = busy(slots)
+            await _send_json(send, 503, {"detail": str(refusal)},
+                             headers=[(b"retry-after", b"%d" % refusal.retry_after_s)])
+            return
+        scope[HOLDS_HEAVY_SLOT] = True
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            slots.give_back()
+
+
 class ServerTiming:
     """ASGI middleware: a ``Server-Timing: app;dur=<ms>`` header on every HTTP response.
 
@@ -157,15 +221,23 @@ class ServerTiming:
         await self.app(scope, receive, timed_send)
 
 
+def _declared_length(headers: dict[bytes, bytes]) -> int:
+    """The request's ``Content-Length`` (0 if absent or not a number)."""
+    try:
+        return int(headers.get(b"content-length", b"0"))
+    except ValueError:
+        return 0
+
+
 def _too_large(limit: int) -> dict:
     return {"detail": f"request body larger than {limit} bytes (PARTGRASP_MAX_UPLOAD_BYTES)"}
 
 
-async def _send_json(send, status: int, payload: dict) -> None:
+async def _send_json(send, status: int, payload: dict, headers=()) -> None:
     body = json.dumps(payload).encode()
     await send({"type": "http.response.start", "status": status,
                 "headers": [(b"content-type", b"application/json"),
-                            (b"content-length", str(len(body)).encode())]})
+                            (b"content-length", str(len(body)).encode()), *headers]})
     await send({"type": "http.response.body", "body": body})
 
 
@@ -180,20 +252,54 @@ def _json_safe(value):
     return value
 
 
+MAX_DETAIL_CHARS = 1000
+"""Longest error message in a response (a message quoting a huge input is cut)."""
+MAX_INPUT_CHARS = 200
+"""Longest echo of an invalid input in a 422 body."""
+MAX_ERRORS = 20
+"""Most validation errors listed in a 422 body (a cloud of bad points has one per point)."""
+
+
 def _message(exc: BaseException) -> str:
     # KeyError (NotFound) quotes its message; the others print as they are.
     if isinstance(exc, KeyError) and exc.args:
-        return str(exc.args[0])
-    return str(exc)
+        return _cut(str(exc.args[0]), MAX_DETAIL_CHARS)
+    return _cut(str(exc), MAX_DETAIL_CHARS)
+
+
+def _cut(text: str, limit: int) -> str:
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}... ({len(text) - limit} more characters)"
+
+
+def _short_input(value):
+    """An invalid input as a 422 echoes it: as it is when small, else the start of its JSON."""
+    text = json.dumps(value, default=str)
+    if len(text) <= MAX_INPUT_CHARS:
+        return value
+    return _cut(text, MAX_INPUT_CHARS)
+
+
+_FAULT_STATUS = {"damaged": 500, "full": 503, "readonly": 503, "io": 503, "busy": 503}
+_FAULT_TEXT = {
+    "damaged": "the store is damaged ({}); run partgrasp db check",
+    "full": "the store cannot be written: {}",
+    "readonly": "the store cannot be written: {}",
+    "io": "the store could not be read or written: {}",
+    "busy": "the store is locked by another writer: {}; retry shortly",
+}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The PartGrasp REST application for ``settings`` (default: from the environment)."""
     from server.api import api_router
+    from server.api.models import ErrorOut
     from server.api.templates import PageCache
 
     settings = settings if settings is not None else Settings()
     holder = _StoreHolder(settings)
+    health_check = HealthCheck(holder, settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -201,6 +307,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            health_check.close()
             holder.close()
 
     app = FastAPI(
@@ -218,36 +325,79 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = holder
     app.state.ui_url = None  # set by server.serve when the labelling UI runs
     app.state.template_pages = PageCache()
+    app.state.heavy_slots = Slots(settings.max_heavy_requests)
     app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes)
+    app.add_middleware(HeavyGate)  # outside BodyLimit: a refused body is not even buffered
     if settings.server_timing:
         app.add_middleware(ServerTiming)  # outermost of ours: BodyLimit's refusals count too
 
     def handler(status: int):
         async def handle(request: Request, exc: Exception) -> JSONResponse:
             body = {"detail": _message(exc)}
+            headers = None
             if isinstance(exc, VersionConflict):
                 body["current_version"] = exc.current_version
-            return JSONResponse(body, status_code=status)
+                if exc.current_segmentation_id is not None:
+                    body["current_segmentation_id"] = exc.current_segmentation_id
+            if isinstance(exc, Busy | TooManyJobs):
+                headers = {"Retry-After": str(exc.retry_after_s)}
+            return JSONResponse(body, status_code=status, headers=headers)
         return handle
 
     for exc_type, status in ((NotFound, 404), (VersionConflict, 409), (AlreadyExists, 409),
-                             (PayloadTooLarge, 413), (ValueError, 422), (Unavailable, 503)):
+                             (PayloadTooLarge, 413), (ValueError, 422), (TooManyJobs, 429),
+                             (Unavailable, 503), (Busy, 503)):
         app.add_exception_handler(exc_type, handler(status))
 
     async def invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:
-        # the default handler fails on NaN inputs (not JSON): echo them as strings
-        return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))},
-                            status_code=422)
+        # the default handler fails on NaN inputs (not JSON): echo them as strings, and
+        # only the start of a large one (a 12 MB cloud is not sent back)
+        errors = list(exc.errors())
+        more = len(errors) - MAX_ERRORS
+        errors = _json_safe(jsonable_encoder(errors[:MAX_ERRORS]))
+        if more > 0:
+            errors.append({"type": "truncated", "loc": [], "msg": f"{more} more errors not shown"})
+        for e in errors:
+            if isinstance(e, dict) and "input" in e:
+                e["input"] = _short_input(e["input"])
+            if isinstance(e, dict) and isinstance(e.get("msg"), str):
+                e["msg"] = _cut(e["msg"], MAX_DETAIL_CHARS)
+        return JSONResponse({"detail": errors}, status_code=422)
+
+    async def store_fault(request: Request, exc: Exception) -> JSONResponse:
+        fault = classify(exc)
+        log.error("%s %s: store fault (%s): %s", request.method, request.url.path,
+                  fault.kind, fault.message)
+        store = holder()
+        health_check.recorded.record(fault, store.data_version()[0])
+        status = _FAULT_STATUS.get(fault.kind, 500)
+        detail = _FAULT_TEXT.get(fault.kind, "the store failed: {}").format(fault.message)
+        headers = {"Retry-After": "5"} if status == 503 else None
+        return JSONResponse({"detail": _cut(detail, MAX_DETAIL_CHARS)}, status_code=status,
+                            headers=headers)
+
+    async def client_gone(request: Request, exc: Exception) -> Response:
+        return Response(status_code=400)  # nobody reads it: the client hung up mid-request
+
+    async def unhandled(request: Request, exc: Exception) -> JSONResponse:
+        # the traceback goes to the log (Starlette re-raises after this answer)
+        return JSONResponse({"detail": f"internal error ({type(exc).__name__}); the server log "
+                                       "has the details"}, status_code=500)
 
     app.add_exception_handler(RequestValidationError, invalid_request)
+    app.add_exception_handler(sqlite3.Error, store_fault)
+    app.add_exception_handler(StoreDamaged, store_fault)
+    app.add_exception_handler(ClientDisconnect, client_gone)
+    app.add_exception_handler(Exception, unhandled)
     app.include_router(api_router())
 
-    @app.get("/health", tags=["health"])
-    def health() -> dict:
-        """Liveness: the store answers; its schema version and whether the UI runs."""
-        store = holder()
-        return {"status": "ok", "api_version": API_VERSION,
-                "schema_version": store.schema_version, "ui": app.state.ui_url is not None}
+    @app.get("/health", tags=["health"], responses={503: {"model": ErrorOut}})
+    async def health() -> JSONResponse:
+        """Whether the store can be read and written (503 with the reason if not); its schema
+        version and whether the UI runs. Answered even when heavy requests fill the server."""
+        status, body = await health_check.answer()
+        body = {**body, "api_version": API_VERSION, "ui": app.state.ui_url is not None}
+        return JSONResponse(body, status_code=status)
 
     @app.get("/", include_in_schema=False)
     def landing() -> FileResponse:
@@ -256,13 +406,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.mount("/assets", StaticFiles(directory=ASSETS), name="assets")
 
     @app.get("/ui", include_in_schema=False)
-    def ui(request: Request) -> Response:
+    def ui() -> Response:
         if app.state.ui_url is None:
             return HTMLResponse(_page("Labelling UI", "<p>The labelling UI is not running in "
                                       "this process; start it with <code>partgrasp serve</code>."
                                       "</p>"), status_code=503)
-        url = str(app.state.ui_url).replace("{host}", request.url.hostname or "127.0.0.1")
-        return RedirectResponse(url, status_code=307)
+        # the address serve configured, never one built from the request's Host header
+        return RedirectResponse(str(app.state.ui_url), status_code=307)
 
     @app.get("/reports/{path:path}", include_in_schema=False)
     def reports(path: str) -> Response:
