@@ -2,8 +2,9 @@
 
     python bench/cgal_energy.py [--faces 10000 50000]
 
-Builds ``bench/cgal_partition_dump.cpp`` (CGAL's ``partition()`` step by step,
-with every intermediate written out) and runs it on the shared test hammers.
+Builds ``bench/cgal_ref/cgal_partition_dump.cpp`` (CGAL's ``partition()`` step by step,
+with every intermediate written out) and runs it on the reference hammers
+(``bench/cgal_ref/hammer.py``).
 With CGAL's own data and edge costs it prints the energy
 ``sum_i U[i, l_i] + sum_(i,j) w_ij [l_i != l_j]`` of
 
@@ -23,7 +24,6 @@ ones only where they became label 0. It also runs the project's whole
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -32,25 +32,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench import cgal_ref  # noqa: E402
+from bench.cgal_ref.hammer import hammer  # noqa: E402
 from planner import segmentation as seg  # noqa: E402
-
-HERE = Path(__file__).resolve().parent
-
-
-def shared() -> Path:
-    env = os.environ.get("PARTGRASP_SHARED")
-    return Path(env) if env else HERE.parents[1] / "shared"
-
-
-def build(out_dir: Path) -> Path:
-    exe = out_dir / "cgal_partition_dump"
-    src = HERE / "cgal_partition_dump.cpp"
-    if not exe.exists() or exe.stat().st_mtime < src.stat().st_mtime:
-        subprocess.run(
-            ["g++", "-O2", "-DNDEBUG", "-std=c++17", str(src), "-o", str(exe), "-lgmp", "-lmpfr"],
-            check=True,
-        )
-    return exe
 
 
 def read_dump(path: Path) -> dict[str, np.ndarray]:
@@ -69,22 +53,15 @@ def read_dump(path: Path) -> dict[str, np.ndarray]:
 
 
 def main() -> None:
-    import trimesh
-
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--faces", type=int, nargs="+", default=[10000, 50000])
     a = ap.parse_args()
-    build_dir = Path(os.environ.get("CGAL_REF_BUILD", Path(tempfile.gettempdir()) / "cgal-ref"))
-    build_dir.mkdir(parents=True, exist_ok=True)
-    exe = build(build_dir)
+    exe = cgal_ref.build("cgal_partition_dump")
     with tempfile.TemporaryDirectory() as td:
         for n in a.faces:
             off = Path(td) / f"hammer{n}.off"
-            subprocess.run(
-                [sys.executable, str(shared() / "tools/cgal-ref/make_hammer.py"), str(off),
-                 "--faces", str(n)],
-                check=True, capture_output=True,
-            )
+            v, f = hammer(n)
+            cgal_ref.write_off(off, v, f)
             dump = Path(td) / "dump.txt"
             subprocess.run([str(exe), str(off), str(dump)], check=True, capture_output=True)
             d = read_dump(dump)
@@ -118,11 +95,7 @@ def main() -> None:
                 f"  CGAL (MaxFlow) changed {changed.sum()} labels, all to label 0: "
                 f"{bool(np.all(d['labels_cgal'][changed] == 0))}"
             )
-            m = trimesh.load(off, process=False)
-            s = seg.segment_mesh(
-                np.asarray(m.vertices), np.asarray(m.faces),
-                seg.SegmentationParams(cgal_compatible=True),
-            )
+            s = seg.segment_mesh(v, f, seg.SegmentationParams(cgal_compatible=True))
             proba, _ = seg.em_cgal(seg.log_normalize(d["sdf"]), u.shape[1])
             print(
                 f"  whole --cgal-compatible pipeline: clusters equal to CGAL's on "

@@ -2,14 +2,13 @@
 
     python bench/segmentation.py [--faces 10000 50000] [--repeat 3] [--workers N]
 
-Builds cgal-ref with the shared build.sh, makes each hammer with the shared
-make_hammer.py, runs cgal_sdf_seg and both modes of ``segment_mesh`` on the
-same file and prints per-mesh times (best of ``--repeat``, and the medians), the
-CGAL / project time ratio (wall clock, and CPU time of all threads and child processes), the
-per-face Pearson r of the raw SDF and the Rand index of the segmentations. The stage times in
-brackets are those of the fastest run (they add up to its total), and the
-load average is printed with every mesh, since the ratio means little on a busy
-machine.
+Builds the CGAL reference (``bench/cgal_ref``, needs Debian's libcgal-dev), makes each
+reference hammer (``bench/cgal_ref/hammer.py``), runs cgal_sdf_seg and both modes of
+``segment_mesh`` on the same mesh and prints per-mesh times (best of ``--repeat``, and the
+medians), the CGAL / project time ratio (wall clock, and CPU time of all threads and child
+processes), the per-face Pearson r of the raw SDF and the Rand index of the segmentations.
+The stage times in brackets are those of the fastest run (they add up to its total), and the
+load average is printed with every mesh, since the ratio means little on a busy machine.
 """
 
 from __future__ import annotations
@@ -25,16 +24,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench import cgal_ref  # noqa: E402
+from bench.cgal_ref.hammer import hammer  # noqa: E402
 from planner import sdf as sdf_mod  # noqa: E402
 from planner import segmentation as seg  # noqa: E402
-
-
-def shared() -> Path:
-    env = os.environ.get("PARTGRASP_SHARED")
-    return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared"
 
 
 def children_cpu() -> float:
@@ -54,19 +49,12 @@ def main() -> None:
         help="processes for rays and smoothing (default 2; 1: no forked process)",
     )
     a = ap.parse_args()
-    ref = shared() / "tools" / "cgal-ref"
-    exe = subprocess.run(["sh", str(ref / "build.sh")], capture_output=True, text=True, check=True)
-    exe = exe.stdout.strip().splitlines()[-1]
+    exe = cgal_ref.build()
     with tempfile.TemporaryDirectory() as td:
         for n in a.faces:
             off = Path(td) / f"hammer{n}.off"
-            subprocess.run(
-                [sys.executable, str(ref / "make_hammer.py"), str(off), "--faces", str(n)],
-                check=True,
-                capture_output=True,
-            )
-            m = trimesh.load(off, process=False)
-            v, f = np.asarray(m.vertices), np.asarray(m.faces)
+            v, f = hammer(n)
+            cgal_ref.write_off(off, v, f)
             out = Path(td) / "cgal.json"
             t_cgal, cpu_cgal = [], []
             for _ in range(a.repeat):

@@ -19,4 +19,6 @@ fi
 
 python3 -m pip install -q --disable-pip-version-check -e '.[test,ray]'
 python3 -m ruff check planner server annotator db tests bench
+# the CGAL reference (compiled again only when its sources change); the CGAL tests need it
+sh bench/cgal_ref/build.sh cgal_sdf_seg cgal_partition_dump >/dev/null
 exec python3 -m pytest -n 2 -q "$@"

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 import trimesh
 
+from bench import cgal_ref
+from bench.cgal_ref import hammer as cgal_ref_hammer
 from planner import segmentation as seg
 
 HANDLE_R, HANDLE_L = 0.016, 0.30
@@ -286,46 +288,22 @@ def test_to_json_dict_round_trips():
 # --------------------------------------------------------------------- CGAL reference
 
 
-def _shared() -> Path:
-    env = os.environ.get("PARTGRASP_SHARED")
-    return Path(env) if env else Path(__file__).resolve().parents[2].parent / "shared"
-
-
 @cache
-def _cgal_exe() -> Path | None:
-    build = _shared() / "tools" / "cgal-ref" / "build.sh"
-    in_ci = os.environ.get("CI", "").lower() == "true"
-    reason = None
-    tmp = os.environ.get("TMPDIR", "/tmp")
-    exe = Path(os.environ.get("CGAL_REF_BUILD", Path(tmp) / "cgal-ref")) / "cgal_sdf_seg"
-    if not build.exists():
-        reason = f"{build} not found"
-    elif exe.exists() and exe.stat().st_mtime > (build.parent / "cgal_sdf_seg.cpp").stat().st_mtime:
-        return exe  # built by an earlier run (compiling takes ~25 s)
-    else:
-        p = subprocess.run(["sh", str(build)], capture_output=True, text=True)
-        if p.returncode == 0:
-            exe = Path(p.stdout.strip().splitlines()[-1])
-            if exe.exists():
-                return exe
-        reason = "cgal-ref did not build (apt-get install libcgal-dev libgmp-dev libmpfr-dev g++): "
-        reason += p.stderr.strip()[-300:]
-    if in_ci:
-        pytest.fail(reason)
-    pytest.skip(reason)
-    return None
+def _cgal_exe() -> Path:
+    """The in-repo CGAL reference (bench/cgal_ref), built on first use; skipped without CGAL.
+
+    In CI (``CI`` set) a driver that does not build fails the CGAL tests instead.
+    """
+    try:
+        return cgal_ref.build()
+    except cgal_ref.BuildError as e:
+        if os.environ.get("CI", "").lower() not in ("", "0", "false"):
+            pytest.fail(str(e))
+        pytest.skip(str(e))
 
 
 def _run_cgal(vertices, faces, tmp_path, *extra):
-    exe = _cgal_exe()
-    off = tmp_path / "mesh.off"
-    with open(off, "w") as fh:
-        fh.write(f"OFF\n{len(vertices)} {len(faces)} 0\n")
-        np.savetxt(fh, vertices, fmt="%.17g")
-        np.savetxt(fh, np.hstack([np.full((len(faces), 1), 3), faces]), fmt="%d")
-    out = tmp_path / "out.json"
-    subprocess.run([str(exe), str(off), str(out), *extra], check=True, capture_output=True)
-    return json.loads(out.read_text())
+    return cgal_ref.run(vertices, faces, tmp_path, *extra, exe=_cgal_exe())
 
 
 def test_cgal_compatible_matches_cgal_reference(tmp_path):
@@ -348,6 +326,33 @@ def test_cgal_compatible_segments_match_cgal_reference(tmp_path):
     ours = seg.segment_mesh(v, f, seg.SegmentationParams(cgal_compatible=True))
     assert ours.n_segments == ref["n_segments"]
     assert rand_index(ours.segment, np.asarray(ref["segment"])) >= 0.99
+
+
+def test_cgal_reference_keeps_file_order_and_skips_only_the_face_it_cannot_insert(tmp_path):
+    v, f = hammer(2000)
+    clean = _run_cgal(v, f, tmp_path)
+    bad = np.insert(f, 100, f[0], axis=0)  # face 0 again: its edges would have three faces
+    with pytest.raises(subprocess.CalledProcessError) as refused:
+        _run_cgal(v, bad, tmp_path)
+    assert refused.value.returncode == 2 and "face 100" in refused.value.stderr
+    skipped = _run_cgal(v, bad, tmp_path, "--allow-skip")
+    assert skipped["faces"] == len(bad) and skipped["meta"]["skipped_faces"] == 1
+    assert skipped["sdf_raw"][100] is None and skipped["segment"][100] == -1
+    keep = np.arange(len(bad)) != 100  # the mesh CGAL sees is the clean one
+    for key in ("sdf_raw", "sdf", "segment"):
+        assert np.array(skipped[key], dtype=object)[keep].tolist() == clean[key]
+    assert skipped["n_segments"] == clean["n_segments"]
+
+
+def test_reference_hammer_has_the_readme_face_counts_and_the_unrefined_volume():
+    v, f = cgal_ref_hammer.hammer(10000)
+    assert len(f) == 9778  # the README's CGAL figures are measured on this mesh
+    m = trimesh.Trimesh(v, f, process=False)
+    assert m.is_watertight and m.body_count == 1
+    # 48-gon prism handle plus box head, minus the part of the handle inside the head
+    prism = 0.5 * 48 * 0.016**2 * np.sin(2 * np.pi / 48)  # cross-section, m^2
+    inside = 0.15 - (0.14 - 0.045 / 2)  # handle's top minus head's bottom, m
+    assert m.volume == pytest.approx(prism * (0.30 - inside) + 0.12 * 0.04 * 0.045, rel=1e-6)
 
 
 def test_merged_faces_join_equal_vertices_to_the_first_of_them():

@@ -1,6 +1,6 @@
 // cgal_partition_dump: CGAL's segmentation_from_sdf_values, step by step, with every
 // intermediate written out, so the project's --cgal-compatible mode can be compared with
-// CGAL stage by stage (bench/cgal_energy.py builds and runs it).
+// CGAL stage by stage (build.sh beside it builds it, bench/cgal_energy.py runs it).
 //
 // It repeats the body of CGAL::internal::Surface_mesh_segmentation::partition (CGAL 5.5,
 // Surface_mesh_segmentation.h) with CGAL's own classes: sdf_values + postprocessing,
@@ -12,8 +12,8 @@
 //
 // Usage: cgal_partition_dump MESH.off OUT.txt [--k K] [--lambda L]
 // OUT.txt holds whitespace-separated blocks, each "name count" then the values:
-//   sdf (normalised, per face), logsdf, centers (EM means, sorted), deviations, mixing,
-//   init (EM center ids), prob (k x F, row-major by center), edges (E x 2 face ids),
+//   sdf (normalised, per face), logsdf, init (EM center ids),
+//   prob (k x F, row-major by center), edges (E x 2 face ids),
 //   weights (E), labels_maxflow (F), labels_boost (F), labels_cgal (F),
 //   energy_maxflow, energy_boost (value returned by alpha_expansion_graphcut).
 #include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
