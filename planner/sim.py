@@ -187,6 +187,11 @@ def convex_patches(vertices: np.ndarray, faces: np.ndarray, *,
     patch (a convex patch is the outer boundary of its own hull). Single faces
     are always accepted. Deterministic.
 
+    The recursion runs one tree level at a time, every node of a level in one
+    batch of array operations (a novel object's decomposition is on the online
+    answer's critical path); patches come out in the order of a depth-first
+    recursion that visits the upper half of a split first.
+
     Args:
         vertices: (V, 3) float, metres.
         faces: (F, 3) int, outward winding.
@@ -204,38 +209,100 @@ def convex_patches(vertices: np.ndarray, faces: np.ndarray, *,
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     normal = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
     offset = np.einsum("ij,ij->i", normal, tri[:, 0])
-    out: list[np.ndarray] = []
-    stack = [np.arange(len(f))]
-    while stack:
-        idx = stack.pop()
-        if len(idx) == 1:
-            out.append(idx)
+    # Node k of the open level owns order[start[k]:start[k] + size[k]]; path[k] is its
+    # sequence of choices from the root (0: lower half of a split, 1: upper half).
+    order = np.arange(len(f))
+    start = np.zeros(1, dtype=np.int64)
+    size = np.array([len(f)], dtype=np.int64)
+    path: list[tuple[int, ...]] = [()]
+    done: list[tuple[tuple[int, ...], np.ndarray]] = []
+    while len(size):
+        accept = size == 1
+        small = (size > 1) & (size <= 2 * max_vertices)  # a patch of V vertices has ~2V faces
+        if small.any():
+            accept |= _convex_nodes(v, f, normal, offset, order, start, size, small,
+                                    max_vertices, concavity)
+        done += [(path[k], order[start[k]:start[k] + size[k]]) for k in np.flatnonzero(accept)]
+        ids = np.flatnonzero(~accept)
+        if not len(ids):
+            break
+        node = np.repeat(np.arange(len(size)), size)
+        keep = ~accept[node]
+        sub, node = order[keep], node[keep]
+        c = centre[sub]
+        lo = np.full((len(size), 3), np.inf)
+        hi = np.full((len(size), 3), -np.inf)
+        np.minimum.at(lo, node, c)
+        np.maximum.at(hi, node, c)
+        key = c[np.arange(len(sub)), np.argmax(hi - lo, axis=1)[node]]
+        order = sub[np.lexsort((key, node))]  # stable: ties keep their order
+        sz = size[ids]
+        half = sz // 2
+        first = np.concatenate([[0], np.cumsum(sz)[:-1]])
+        start = np.stack([first, first + half], axis=1).ravel()
+        size = np.stack([half, sz - half], axis=1).ravel()
+        path = [p for k in ids for p in (path[k] + (0,), path[k] + (1,))]
+    done.sort(key=lambda d: d[0], reverse=True)
+    return [idx for _, idx in done]
+
+
+def _convex_nodes(v: np.ndarray, f: np.ndarray, normal: np.ndarray, offset: np.ndarray,
+                  order: np.ndarray, start: np.ndarray, size: np.ndarray, candidate: np.ndarray,
+                  max_vertices: int, concavity: float, chunk: int = 256) -> np.ndarray:
+    """(K,) bool: which candidate nodes of :func:`convex_patches` are patches.
+
+    A node passes with at most ``max_vertices`` distinct vertices none of which
+    lies more than ``concavity`` above any of its faces' planes. Nodes are
+    tested ``chunk`` at a time on tables padded by repeating a node's first
+    vertex and face (repeats do not change a maximum).
+    """
+    out = np.zeros(len(size), dtype=bool)
+    ids = np.flatnonzero(candidate)
+    nv = len(v)
+    for c0 in range(0, len(ids), chunk):
+        blk = ids[c0:c0 + chunk]
+        sz = size[blk]
+        fidx = np.concatenate([order[start[k]:start[k] + size[k]] for k in blk])
+        node = np.repeat(np.arange(len(blk)), sz)
+        ukey = np.unique((node[:, None] * nv + f[fidx]).ravel())  # (node, vertex) pairs
+        nvert = np.bincount(ukey // nv, minlength=len(blk))
+        sel = np.flatnonzero(nvert <= max_vertices)
+        if not len(sel):
             continue
-        if len(idx) <= 2 * max_vertices:  # a patch of V vertices has about 2V faces
-            vi = np.unique(f[idx])
-            if len(vi) <= max_vertices and (v[vi] @ normal[idx].T - offset[idx]).max() <= concavity:
-                out.append(idx)
-                continue
-        c = centre[idx]
-        key = c[:, int(np.argmax(c.max(axis=0) - c.min(axis=0)))]
-        order = np.argsort(key, kind="stable")
-        half = len(idx) // 2
-        stack += [idx[order[half:]], idx[order[:half]]]
-    out.reverse()
+        vfirst = np.concatenate([[0], np.cumsum(nvert)[:-1]])
+        ffirst = np.concatenate([[0], np.cumsum(sz)[:-1]])
+        vi = np.minimum(np.arange(nvert[sel].max()), nvert[sel, None] - 1) + vfirst[sel, None]
+        fi = fidx[np.minimum(np.arange(sz[sel].max()), sz[sel, None] - 1) + ffirst[sel, None]]
+        height = np.matmul(v[ukey[vi] % nv], normal[fi].transpose(0, 2, 1)) - offset[fi][:, None]
+        out[blk[sel]] = height.max(axis=(1, 2)) <= concavity
     return out
 
 
 def _write_patches_obj(path: Path, vertices: np.ndarray, faces: np.ndarray,
                        patches: list[np.ndarray], scale: float) -> None:
     """Write the patches as one Wavefront object each (pybullet loads every object
-    of a file as one convex hull of a compound), vertices scaled by ``scale``."""
-    chunks, offset = [], 1
-    for k, idx in enumerate(patches):
-        vi, inv = np.unique(faces[idx], return_inverse=True)
+    of a file as one convex hull of a compound), vertices scaled by ``scale``.
+
+    Each object lists its own vertices (sorted by index) and then its faces; the
+    lines of all objects are formatted in two bulk operations.
+    """
+    nv = len(vertices)
+    sizes = np.array([len(p) for p in patches], dtype=np.int64)
+    owner = np.repeat(np.arange(len(patches)), sizes)
+    corner = owner[:, None] * nv + faces[np.concatenate(patches)]  # (F, 3) (patch, vertex)
+    ukey, inv = np.unique(corner, return_inverse=True)
+    nvert = np.bincount(ukey // nv, minlength=len(patches))
+    coords = (vertices[ukey % nv] * scale).ravel().tolist()
+    v_lines = (("v %.9g %.9g %.9g\n" * nvert.sum()) % tuple(coords)).splitlines(keepends=True)
+    corners = (inv.reshape(-1) + 1).tolist()  # 1-based line numbers of the file's vertices
+    f_lines = (("f %d %d %d\n" * sizes.sum()) % tuple(corners)).splitlines(keepends=True)
+    vs = np.concatenate([[0], np.cumsum(nvert)]).tolist()
+    fs = np.concatenate([[0], np.cumsum(sizes)]).tolist()
+    chunks = []
+    for k in range(len(patches)):
         chunks.append(f"o p{k}\n")
-        chunks += [f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in (vertices[vi] * scale).tolist()]
-        chunks += [f"f {a} {b} {c}\n" for a, b, c in (inv.reshape(-1, 3) + offset).tolist()]
-        offset += len(vi)
+        chunks += v_lines[vs[k]:vs[k + 1]]
+        chunks += f_lines[fs[k]:fs[k + 1]]
     # Atomic, and a temporary file of its own: processes that plan parts of the same
     # object at the same time write the same cache entry.
     with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=path.stem, suffix=".tmp",
@@ -245,6 +312,10 @@ def _write_patches_obj(path: Path, vertices: np.ndarray, faces: np.ndarray,
 
 
 _PROCESS_CACHE: list[tempfile.TemporaryDirectory] = []
+
+_HAND_GEOMETRY: dict[tuple, tuple[list, list, np.ndarray]] = {}
+"""Per hand URDF (path, modification time, world scale): its links' contact samples,
+geometry vertices and distance margins (:meth:`GraspSim._sample_links`)."""
 
 
 def _process_cache_dir() -> Path:
@@ -388,23 +459,30 @@ class GraspSim:
             self._T_link_com.append(self._pose_from_pb(dyn[3], dyn[4]))
         self._T_base_com = self._T_link_com[0]
 
-        # Contact samples and geometry vertices per link, in the URDF link frame.
+        # Contact samples and geometry vertices per link, in the URDF link frame: the same
+        # for every simulation of the hand, so sampled once per process.
+        key = (str(self.hand.urdf), Path(self.hand.urdf).stat().st_mtime_ns, S)
+        if key not in _HAND_GEOMETRY:
+            _HAND_GEOMETRY[key] = self._sample_links(n)
+        self._samples, self._vertices, self._margin = _HAND_GEOMETRY[key]
+
+    def _sample_links(self, n: int) -> tuple[list, list, np.ndarray]:
+        """Per link (base first): ``(samples (points, outward normals), geometry vertices)``
+        in the URDF link frame, and the pybullet margin to correct its distances by."""
+        pb, cid, hid, S = self._pb, self._cid, self.hand_id, self._scale
         rng = np.random.default_rng(0)  # fixed: the samples are part of the hand model
-        self._samples: list[tuple[np.ndarray, np.ndarray]] = []
-        self._vertices: list[np.ndarray] = []
-        self._margin = np.zeros(n + 1)
+        samples: list[tuple[np.ndarray, np.ndarray]] = []
+        vertices: list[np.ndarray] = []
+        margin = np.zeros(n + 1)
         for link in range(-1, n):
             shapes = pb.getCollisionShapeData(hid, link, physicsClientId=cid)
             if shapes and all(s[2] == pb.GEOM_MESH for s in shapes):
-                self._margin[link + 1] = TOL.urdf_mesh_margin / S
-            meshes = []
-            for s in shapes:
-                m = _shape_mesh(s, self._T_link_com[link + 1] @ self._pose_from_pb(s[5], s[6]),
-                                1.0 / S)
-                meshes.append(m)
+                margin[link + 1] = TOL.urdf_mesh_margin / S
+            meshes = [_shape_mesh(s, self._T_link_com[link + 1] @ self._pose_from_pb(s[5], s[6]),
+                                  1.0 / S) for s in shapes]
             if not meshes:
-                self._samples.append((np.zeros((0, 3)), np.zeros((0, 3))))
-                self._vertices.append(np.zeros((0, 3)))
+                samples.append((np.zeros((0, 3)), np.zeros((0, 3))))
+                vertices.append(np.zeros((0, 3)))
                 continue
             pts, nrm = [], []
             for m in meshes:
@@ -412,8 +490,11 @@ class GraspSim:
                 p, fi = m.sample(count, return_index=True, seed=rng)
                 pts.append(p)
                 nrm.append(m.face_normals[fi])
-            self._samples.append((np.concatenate(pts), np.concatenate(nrm)))
-            self._vertices.append(np.concatenate([m.vertices for m in meshes]))
+            samples.append((np.concatenate(pts), np.concatenate(nrm)))
+            vertices.append(np.concatenate([m.vertices for m in meshes]))
+        for a in [margin, *vertices, *(x for pair in samples for x in pair)]:
+            a.flags.writeable = False  # shared by every simulation of the hand
+        return samples, vertices, margin
 
     # -- lifecycle -------------------------------------------------------------
     def close(self) -> None:

@@ -192,6 +192,41 @@ def test_convex_patches_partition_the_faces_into_locally_convex_pieces(mug):
     assert len(patches) > 50
 
 
+
+def _patches_recursive(v, f, max_vertices, concavity):
+    """The decomposition as a plain recursion: split at the median centroid along the
+    longest extent until a node is one face or small and locally convex."""
+    tri = v[f]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal = cross / np.linalg.norm(cross, axis=1)[:, None]
+    offset = np.einsum("ij,ij->i", normal, tri[:, 0])
+
+    def split(idx):
+        if len(idx) == 1:
+            return [idx]
+        vi = np.unique(f[idx])
+        if len(idx) <= 2 * max_vertices and len(vi) <= max_vertices and \
+                (v[vi] @ normal[idx].T - offset[idx]).max() <= concavity:
+            return [idx]
+        c = tri[idx].mean(axis=1)
+        order = np.argsort(c[:, np.argmax(np.ptp(c, axis=0))], kind="stable")
+        half = len(idx) // 2
+        return split(idx[order[half:]]) + split(idx[order[:half]])
+
+    return split(np.arange(len(f)))
+
+
+def test_convex_patches_are_those_of_the_plain_recursion(mug):
+    """The level-by-level batches give the same patches, faces and order as the recursion."""
+    for max_vertices, concavity in ((SIM_TOL.patch_vertices, SIM_TOL.patch_concavity),
+                                    (16, 1e-3)):
+        got = convex_patches(mug.vertices, mug.faces, max_vertices=max_vertices,
+                             concavity=concavity)
+        want = _patches_recursive(mug.vertices, mug.faces, max_vertices, concavity)
+        assert len(got) == len(want)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
+
+
 def _random_near_poses(hand, mesh, n, seed):
     """Hand poses with the GCP a few mm off random surface points (some overlapping)."""
     from scipy.spatial.transform import Rotation
