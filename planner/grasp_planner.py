@@ -443,10 +443,19 @@ def _grasp_contacts(sim: GraspSim, tol: PlannerTolerances) -> tuple[Contacts, in
     return Contacts(c.points[s], c.normals[s], c.link[s]), fingers, float(clear.min())
 
 
+def closed_contacts(sim: GraspSim, tol: PlannerTolerances = TOL) -> tuple[Contacts, int, bool]:
+    """Contacts of the hand as it is (closed), fingers touching, and whether it penetrates.
+
+    The planner's own contact model (``tol.contact_window``, at most
+    ``tol.max_contacts_per_finger`` per finger); contacts in the object frame.
+    """
+    contacts, fingers, min_clear = _grasp_contacts(sim, tol)
+    return contacts, fingers, min_clear < -tol.penetration or bool(sim.links_inside().any())
+
+
 def _evaluate_closed(sim: GraspSim, mu: float, edges: int, tol: PlannerTolerances):
     """Contacts, finger count, penetration flag and quality of the current closed hand."""
-    contacts, fingers, min_clear = _grasp_contacts(sim, tol)
-    penetrates = min_clear < -tol.penetration or bool(sim.links_inside().any())
+    contacts, fingers, penetrates = closed_contacts(sim, tol)
     centre, radius = sim.centre_radius
     if fingers >= 2 and not penetrates:
         quality = grasp_quality(contacts.points, contacts.normals, center=centre, radius=radius,

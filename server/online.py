@@ -3,14 +3,17 @@
 :func:`transfer_from_cloud` is the robot's request: perceive the cloud
 (:mod:`planner.perception`), match the object's segments to its category's
 parts with statistics learned from the labelled training meshes
-(:mod:`planner.matching`), take the templates of the wanted parts ordered by T,
+(:mod:`planner.matching`), build the object's surface from the matched segments
+(:mod:`planner.surfaces`), take the templates of the wanted parts ordered by T,
 map them into the robot's frame through the matched part frames,
 
     ``T_robot_tcp = T_robot_part @ T_part_tcp``,
 
-and check them in order for reachability and collisions with the Panda arm
-(:mod:`planner.feasibility`): the first feasible grasp is chosen, the rest are
-returned ranked with their verdicts.
+verify them in that order on the surface and check the verified ones for
+reachability and collisions with the Panda arm (:mod:`planner.feasibility`)
+until one is feasible: that one is chosen (:func:`server.transfer.answer_on_surface`,
+the service every online answer uses). Verified grasps are returned first,
+ranked, with their verdicts.
 
 The category statistics live in the store as an evaluation row of kind
 ``part_statistics`` (:data:`STATS_KIND`, ``metrics`` =
@@ -37,8 +40,17 @@ log = logging.getLogger(__name__)
 STATS_KIND = "part_statistics"
 """Evaluation kind under which a category's part statistics are stored."""
 
-FAILURES = ("perception", "matching", "no_templates", "no_feasible_grasp")
-"""Why a transfer found no grasp to execute (``""`` when one was found)."""
+FAILURES = ("perception", "matching", "no_templates", "no_feasible_grasp", "no_verified_grasp")
+"""Why a transfer found no grasp to execute (``""`` when one was found):
+``no_verified_grasp`` when no template, adapted template or planned grasp holds the
+object's surface, ``no_feasible_grasp`` when the arm reaches none of those that do."""
+
+SURFACES = ("hulls", "primitives")
+"""Surfaces of a cloud grasps can be verified on (:mod:`planner.surfaces`)."""
+
+CLOUD_SURFACE = "hulls"
+"""The surface a cloud's grasps are verified on by default: the most faithful of
+:data:`SURFACES` measured against the true meshes (``python -m bench.verify_surface``)."""
 
 HANDOVER_TASK = "handover"
 
@@ -50,33 +62,50 @@ the table, a few millimetres higher it still closes on the handle."""
 
 @dataclass(frozen=True, eq=False)
 class RankedGrasp:
-    """A template mapped into the robot's frame, with its feasibility verdict.
+    """A grasp in the robot's frame, with its verification and feasibility verdicts.
 
     ``T_robot_tcp``: (4, 4) TCP pose, robot frame (the checked flip if checked);
     ``rotation``: rad about the object axis the template was turned by (round parts);
     ``feasible``: None when not checked; ``reason``: why not feasible.
     ``q_grasp``, ``q_pregrasp``: (7,) arm joints when feasible.
+    ``source``: ``template``, ``adapted`` or ``planned`` (:data:`planner.verify.SOURCES`;
+    a planned grasp has no ``template_id`` and no ``transferability``);
+    ``verdict``: the :class:`planner.verify.Verdict` on the object's surface (None: not
+    verified).
     """
 
     rank: int
-    template_id: int
+    template_id: int | None
     part: str
-    transferability: float
+    transferability: float | None
     T_robot_tcp: np.ndarray
     rotation: float = 0.0
     feasible: bool | None = None
     reason: str = ""
     q_grasp: np.ndarray | None = None
     q_pregrasp: np.ndarray | None = None
+    source: str = "template"
+    verdict: object = None
+
+    @property
+    def verified(self) -> bool | None:
+        """Whether it holds the object's surface (None: not verified)."""
+        return None if self.verdict is None else self.verdict.verified
 
     def to_json_dict(self) -> dict:
+        v = self.verdict
         return {"rank": self.rank, "template_id": self.template_id, "part": self.part,
                 "transferability": self.transferability,
                 "T_robot_tcp": self.T_robot_tcp.tolist(), "rotation": self.rotation,
                 "feasible": self.feasible,
                 "reason": self.reason,
                 "q_grasp": None if self.q_grasp is None else self.q_grasp.tolist(),
-                "q_pregrasp": None if self.q_pregrasp is None else self.q_pregrasp.tolist()}
+                "q_pregrasp": None if self.q_pregrasp is None else self.q_pregrasp.tolist(),
+                "source": self.source, "verified": self.verified,
+                "verification": None if v is None else {
+                    "reason": v.reason, "collision": v.collision,
+                    "force_closure": v.force_closure, "epsilon": v.epsilon,
+                    "part_touch": v.part_touch, "fingers": v.fingers}}
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,9 +118,12 @@ class OnlineResult:
         scene: the :class:`planner.perception.Scene` (None if perception failed).
         object_index: which perceived object was matched (-1 if none).
         match: the :class:`planner.matching.Match` (None if none).
-        grasps: ranked grasps (checked ones carry their verdicts).
-        chosen: index into ``grasps`` of the first feasible one, or -1.
+        grasps: ranked grasps, verified first (checked ones carry their verdicts).
+        chosen: index into ``grasps`` of the first verified, feasible one, or -1.
         seconds: wall time per stage.
+        surface: the kind of surface the grasps were verified on
+            (:data:`SURFACES`; None if not verified).
+        too_wide: part -> why the hand cannot close across it.
     """
 
     category: str
@@ -105,6 +137,8 @@ class OnlineResult:
     grasps: tuple[RankedGrasp, ...] = ()
     chosen: int = -1
     seconds: dict[str, float] = field(default_factory=dict)
+    surface: str | None = None
+    too_wide: dict[str, str] = field(default_factory=dict)
 
     @property
     def grasp(self) -> RankedGrasp | None:
@@ -126,6 +160,7 @@ class OnlineResult:
             "primitives": [] if self.scene is None or self.object_index < 0 else [
                 pr.to_json_dict() for pr in self.scene.objects[self.object_index].primitives],
             "seconds": dict(self.seconds),
+            "verification_surface": self.surface, "too_wide": dict(self.too_wide),
         }
 
 
@@ -197,10 +232,12 @@ def wanted_parts(category: str, task: str | None, parts: list[str] | None = None
 def transfer_from_cloud(store: Store, points: np.ndarray, normals: np.ndarray | None = None,
                         *, category: str, task: str | None = None, hand: str = "panda",
                         parts: list[str] | None = None, viewpoint: np.ndarray | None = None,
-                        up: np.ndarray | None = None, max_grasps: int = 50,
+                        up: np.ndarray | None = None, max_grasps: int = 10,
                         check: bool = True, max_checks: int = 50, rotations: int = 12,
-                        arm=None, seed: int = 0) -> OnlineResult:
-    """Grasps for the object in a cloud, in the robot's frame, first feasible chosen.
+                        arm=None, seed: int = 0, include_unverified: bool = False,
+                        verify: bool = True, surface: str = CLOUD_SURFACE) -> OnlineResult:
+    """Grasps for the object in a cloud, in the robot's frame, verified ones first, the
+    first verified and feasible one chosen.
 
     Args:
         store: the store with the category's templates (and labelled objects).
@@ -212,25 +249,39 @@ def transfer_from_cloud(store: Store, points: np.ndarray, normals: np.ndarray | 
         parts: restrict to these parts (default: all allowed for the task).
         viewpoint: (3,) sensor position, robot frame (orients estimated normals).
         up: (3,) up direction, robot frame (orients the support plane).
-        max_grasps: templates looked up per part.
-        check: run IK and collision checks (else grasps are only ranked).
-        max_checks: run the full check (IK, collisions) on at most this many poses.
+        max_grasps: grasps in the answer (verified ones; the chosen one is always kept).
+        check: run IK and collision checks of the arm (else grasps are only verified
+            and ranked, none chosen).
+        max_checks: offer at most this many grasps to the full arm check (IK and
+            collisions of each of its flips and table retreats).
         rotations: a template on a round part (:attr:`planner.matching.PartStats.round`)
             is also tried turned about the object axis in ``rotations`` steps: the
             part looks the same, and which way a lying handle is turned is not
             observable. Templates as stored come first (best T first), then each
             turn, smallest first.
         arm: a :class:`planner.feasibility.ArmModel` to reuse (made if None).
+        include_unverified: also return the grasps that failed verification (after
+            the verified ones, with their verdicts).
+        verify: False skips verification (grasps ranked by T and checked on the arm
+            only, as before verification existed).
+        surface: which surface of the cloud grasps are verified on (:data:`SURFACES`).
 
     Returns:
         :class:`OnlineResult`. Raises ``ValueError``/``KeyError`` only for a bad
         request (unknown category, part or hand), never for a bad cloud.
     """
     from planner import feasibility, matching, perception
+    from planner.surfaces import cloud_surface
     from server import pipeline
+    from server.transfer import answer_on_surface
 
     categories.get(category)
+    if surface not in SURFACES:
+        raise ValueError(f"surface must be one of {SURFACES}, not {surface!r}")
     hand_d = pipeline.load_hand(store, hand)
+    if check and hand_d.name != "panda":
+        raise ValueError(f"feasibility is checked with the Panda arm and its hand only, not "
+                         f"{hand_d.name!r} (pass check=False to only rank the grasps)")
     want = wanted_parts(category, task, parts)
     t0 = time.perf_counter()
     sec: dict[str, float] = {}
@@ -257,78 +308,91 @@ def transfer_from_cloud(store: Store, points: np.ndarray, normals: np.ndarray | 
         return OnlineResult(**base, failure="matching", message="; ".join(errors[:2]),
                             scene=scene, seconds=sec)
     found = [p for p in want if p in match.parts]
+    base.update(scene=scene, object_index=obj_index, match=match)
     if not found:
         return OnlineResult(**base, failure="matching",
                             message=f"none of the wanted parts {want} is visible (found "
-                                    f"{sorted(match.parts)})", scene=scene,
-                            object_index=obj_index, match=match, seconds=sec)
-    rows = []
-    for p in found:
-        rows += store.query_templates(category=category, part=p, task=task, hand=hand_d.name,
-                                      limit=max_grasps)
-    rows.sort(key=lambda r: (-r.transferability, r.id))
-    if not rows:
+                                    f"{sorted(match.parts)})", seconds=sec)
+    if not any(store.query_templates(category=category, part=p, task=task, hand=hand_d.name,
+                                     limit=1) for p in found):
         return OnlineResult(**base, failure="no_templates",
                             message=f"no templates of {category} parts {found} for hand "
                                     f"{hand_d.name} (task {task}): run partgrasp templates build "
-                                    f"--category {category}",
-                            scene=scene, object_index=obj_index, match=match, seconds=sec)
-    steps = [0.0]
-    for k in range(1, rotations // 2 + 1):
-        steps += [2 * np.pi * k / rotations, -2 * np.pi * k / rotations]
-    steps = steps[:max(1, rotations)]
-    cands = []  # (turn rank, -T, id, row, angle)
-    for r in rows:
-        turns = steps if stats.part(r.part_name).round else [0.0]
-        cands += [(j, -r.transferability, r.id, r, a) for j, a in enumerate(turns)]
-    cands.sort(key=lambda c: c[:3])
-    Rz = np.tile(np.eye(4), (len(cands), 1, 1))
-    ang = np.array([c[4] for c in cands])
-    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = (np.cos(ang), -np.sin(ang), np.sin(ang),
-                                                          np.cos(ang))
-    T_robot_part = np.stack([match.parts[c[3].part_name].T_robot_part for c in cands])
-    T_part_tcp = np.stack([c[3].T_part_tcp for c in cands])
-    T_robot_tcp = T_robot_part @ Rz @ T_part_tcp  # (N, 4, 4)
-    grasps = [RankedGrasp(k + 1, c[3].id, c[3].part_name, float(c[3].transferability), T,
-                          float(c[4]))
-              for k, (c, T) in enumerate(zip(cands, T_robot_tcp, strict=True))]
-    if not check:
-        return OnlineResult(**base, failure="", message="ranked, not checked", scene=scene,
-                            object_index=obj_index, match=match, grasps=tuple(grasps),
-                            seconds=sec)
-    if hand_d.name != "panda":
-        raise ValueError(f"feasibility is checked with the Panda arm and its hand only, not "
-                         f"{hand_d.name!r} (pass check=False to only rank the grasps)")
+                                    f"--category {category}", seconds=sec)
     t2 = time.perf_counter()
-    own = arm is None
+    perceived = scene.objects[obj_index]
+    round_parts = [p.part for p in stats.parts if p.round]
+    obj_surface = cloud_surface(perceived.points, match.segment if match.segment is not None
+                                else perceived.segment, match.segment_part, match.T_robot_obj,
+                                categories.get(category).part_names, round_parts,
+                                kind=surface) if verify else None
+    sec["surface"] = time.perf_counter() - t2
+    frames = {p: match.parts[p].T_robot_part for p in found}
+    own = check and arm is None
     arm = feasibility.ArmModel(T_hand_tcp=hand_d.T_hand_tcp) if own else arm
+    budget = [max_checks]
     try:
-        target = scene.objects[obj_index].points
-        arm.set_scene(scene.scene_points, target, (scene.plane.normal, scene.plane.offset))
-        approach = T_robot_tcp[:, :3, :3] @ hand_d.approach_tcp
-        first, checked = feasibility.first_feasible(
-            arm, T_robot_tcp, approach, flips=(0.0, np.pi), retreats=RETREATS,
-            limit=max_checks, seed=seed)
+        accept = None
+        if check:
+            target = perceived.points
+            arm.set_scene(scene.scene_points, target, (scene.plane.normal, scene.plane.offset))
+
+            def accept(T: np.ndarray):
+                if budget[0] <= 0:
+                    return False, "not_checked", T, None
+                first, checked = feasibility.first_feasible(
+                    arm, T[None], (T[:3, :3] @ hand_d.approach_tcp)[None], flips=(0.0, np.pi),
+                    retreats=RETREATS, limit=budget[0], seed=seed)
+                budget[0] -= 1
+                res = checked[0] if checked else None
+                if res is None:
+                    return False, "not_checked", T, None
+                return res.ok, res.reason, res.T_robot_tcp, res
+
+        ans = answer_on_surface(store, obj_surface, frames, category=category, hand=hand_d,
+                                task=task, max_grasps=max_grasps,
+                                include_unverified=include_unverified, verify=verify,
+                                round_parts=round_parts, turns=rotations,
+                                axis=match.T_robot_obj[:3, 2], accept=accept, seed=seed)
     finally:
         if own:
             arm.close()
-    sec["feasibility"] = time.perf_counter() - t2
-    for k, res in enumerate(checked):
-        grasps[k] = RankedGrasp(
-            grasps[k].rank, grasps[k].template_id, grasps[k].part, grasps[k].transferability,
-            res.T_robot_tcp, grasps[k].rotation, res.ok, res.reason,
-            res.q_grasp if res.ok else None, res.q_pregrasp if res.ok else None)
-    if first < 0:
-        reasons: dict[str, int] = {}
-        for res in checked:
-            reasons[res.reason] = reasons.get(res.reason, 0) + 1
-        return OnlineResult(**base, failure="no_feasible_grasp",
-                            message=f"none of {len(checked)} grasps is feasible ({reasons})",
-                            scene=scene, object_index=obj_index, match=match,
-                            grasps=tuple(grasps), seconds=sec)
-    return OnlineResult(**base, failure="", message=f"grasp {first + 1} of {len(grasps)} is "
-                        "feasible", scene=scene, object_index=obj_index, match=match,
-                        grasps=tuple(grasps), chosen=first, seconds=sec)
+    sec.update(ans.seconds)
+    sec["verification_and_feasibility"] = time.perf_counter() - t2 - sec["surface"]
+    grasps = tuple(_ranked(g) for g in ans.grasps)
+    out = dict(base, grasps=grasps, seconds=sec, surface=ans.surface, too_wide=ans.too_wide)
+    if not check:
+        return OnlineResult(**out, failure="", message=f"{ans.n_verified} verified, not checked "
+                            "on the arm" if verify else "ranked, not checked")
+    if ans.chosen >= 0:
+        return OnlineResult(**out, failure="", chosen=ans.chosen,
+                            message=f"grasp {ans.chosen + 1} of {len(grasps)} is verified and "
+                                    "feasible" if verify else
+                                    f"grasp {ans.chosen + 1} of {len(grasps)} is feasible")
+    if verify and ans.n_verified == 0:
+        wide = "; ".join(f"{p}: {why}" for p, why in ans.too_wide.items())
+        return OnlineResult(**out, failure="no_verified_grasp",
+                            message=f"none of {ans.checks} grasps holds the object's "
+                                    f"{ans.surface} surface ({ans.adapted} templates adapted, "
+                                    f"{ans.planned} grasps planned)" + (f"; {wide}" if wide
+                                                                        else ""))
+    reasons: dict[str, int] = {}
+    for g in grasps:
+        if g.feasible is False:
+            reasons[g.reason] = reasons.get(g.reason, 0) + 1
+    return OnlineResult(**out, failure="no_feasible_grasp",
+                        message=f"none of {sum(reasons.values())} grasps is feasible "
+                                f"({reasons})")
+
+
+def _ranked(g) -> RankedGrasp:
+    """A :class:`server.transfer.AnswerGrasp` (robot frame) as a :class:`RankedGrasp`."""
+    f = g.feasibility
+    ok = g.feasible is True
+    return RankedGrasp(g.rank, g.template_id, g.part, g.transferability,
+                       g.T_obj_tcp if f is None else f.T_robot_tcp, g.rotation, g.feasible,
+                       g.feasibility_reason, f.q_grasp if ok else None,
+                       f.q_pregrasp if ok else None, g.source, g.verdict)
 
 
 # -- the simulated robot ------------------------------------------------------------------

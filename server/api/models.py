@@ -501,6 +501,10 @@ class TransferRequest(_Model):
         description="mesh or primitives: close the hand on the perceived geometry in "
                     "simulation, giving the joints after closing, collision and force closure "
                     f"(at most {MAX_SIMULATED} grasps)")
+    include_unverified: bool = Field(
+        default=False,
+        description="also return the grasps that fail verification on the object's surface "
+                    "(after the verified ones, each with the reason it failed)")
 
     @model_validator(mode="after")
     def _simulated_count(self) -> TransferRequest:
@@ -525,13 +529,31 @@ class SimulatedGrasp(BaseModel):
     epsilon: float
 
 
+class Verification(BaseModel):
+    """The grasp checked on the object's own surface: open hand and approach free of
+    collision, fingers closed to contact, contacts mostly on the part, force closure."""
+
+    collision: bool = Field(description="the open hand, its approach or the closed hand "
+                            "overlaps the object")
+    force_closure: bool
+    epsilon: float = Field(description="Ferrari-Canny epsilon of the contacts (0 unless in "
+                           "force closure)")
+    part_touch: float = Field(description="share of the contacts on the grasp's part")
+    fingers_in_contact: int
+    reason: str | None = Field(default=None, description="why it is not verified: collision, "
+                               "approach_collision, penetration, fewer_than_two_fingers, "
+                               "off_part or not_force_closure (None: verified)")
+
+
 class TransferGrasp(BaseModel):
-    """A grasp for the robot: TCP pose in the robot's frame, best first."""
+    """A grasp for the robot: TCP pose in the robot's frame, verified ones first."""
 
     rank: int
-    template_id: int
+    template_id: int | None = Field(description="the template it came from (None for a "
+                                    "grasp planned on the object)")
     part: str
-    transferability: float
+    transferability: float | None = Field(description="the template's T (None for a "
+                                          "planned grasp)")
     pose: Pose
     joints: list[float]
     joint_names: list[str]
@@ -543,6 +565,12 @@ class TransferGrasp(BaseModel):
     arm_joints: list[float] | None = Field(default=None, description="cloud: Panda arm "
                                            "joints at the grasp (rad), if feasible")
     pregrasp_arm_joints: list[float] | None = None
+    source: Literal["template", "adapted", "planned"] = Field(
+        default="template", description="a template as stored, a template moved along and "
+        "turned about its part's axis on the object, or a grasp planned on the object")
+    verified: bool | None = Field(default=None, description="it holds the object's surface "
+                                  "(None: not verified)")
+    verification: Verification | None = None
 
 
 class TransferPart(BaseModel):
@@ -572,6 +600,13 @@ class TransferResponse(BaseModel):
     message: str | None = None
     primitives: list[FittedPrimitive] | None = Field(default=None, description="cloud: the "
                                                      "primitive fitted to each segment")
+    verification_surface: Literal["mesh", "primitives", "hulls"] | None = Field(
+        default=None, description="what the grasps were verified on: the mesh sent, the "
+        "primitives sent or fitted, or (cloud) the convex hulls of the matched segments "
+        "completed by the category's symmetries")
+    too_wide_parts: list[ExcludedPart] = Field(
+        default_factory=list, description="parts wider than the hand's opening in every "
+        "direction, and why: they are not grasped across")
 
 
 class FittedPrimitive(BaseModel):

@@ -1,22 +1,24 @@
-"""Transfer: ranked grasps for a perceived object, in the robot's frame.
+"""Transfer: verified grasps for a perceived object, in the robot's frame.
 
-For each wanted part found on the object, the part frame ``T_object_part``
-comes from the perceived geometry (a mesh is segmented and its segments
-mapped to the category's parts; a primitive gives its centre), and every
-template of that part gives the TCP pose
+The router parses the request and formats the answer; the use case is
+:mod:`server.transfer` (a mesh is segmented and its segments mapped to the
+category's parts, primitives give their centres) and :mod:`server.online` (a
+point cloud is perceived and matched). For each wanted part found on the object,
+every template of that part gives the TCP pose
 
-    ``T_robot_tcp = T_robot_object @ T_object_part @ T_part_tcp``.
+    ``T_robot_tcp = T_robot_object @ T_object_part @ T_part_tcp``,
 
-Grasps of all parts are ranked by the templates' transferability T. With
-``simulate`` the open hand is placed at each pose on the perceived geometry
-(the mesh, or the primitives as meshes) and closed in pybullet
-(:func:`planner.grasp_planner.execute_grasp_at`): the answer then carries the
-joints after closing and whether the grasp collides or holds in force closure.
+checked in order of the templates' transferability T on the object's own
+surface (the mesh, the primitives, or the cloud's completed segment hulls):
+open hand and approach free of collision, fingers closed to contact, contacts
+mostly on the part, force closure. Verified grasps come first (templates, then
+templates adapted on the object, then grasps planned on it); the others only
+with ``include_unverified``, each with its reason. With ``simulate`` the answer
+also carries the joints after closing and the simulated outcome of every grasp.
 """
 
 from __future__ import annotations
 
-import heapq
 import json
 from typing import Annotated, Literal
 
@@ -33,11 +35,11 @@ from server.api.deps import (
     Robot,
     SettingsDep,
     StoreDep,
-    Unavailable,
 )
 from server.api.models import (
     CloudObject,
     ErrorOut,
+    ExcludedPart,
     FittedPrimitive,
     MeshFormat,
     MeshObject,
@@ -49,6 +51,7 @@ from server.api.models import (
     TransferResponse,
     Units,
     Vector3,
+    Verification,
     pose_out,
     poses_out,
 )
@@ -59,35 +62,11 @@ router = APIRouter(prefix="/transfer", tags=["transfer"], responses=AUTH_RESPONS
 _RESPONSES = {413: {"model": ErrorOut}, 422: {"model": ErrorOut}}
 
 
-def mesh_part_frames(vertices: np.ndarray, faces: np.ndarray, category: str,
-                     wanted: list[str]) -> dict[str, tuple[np.ndarray, int]]:
-    """Segment a mesh, map its segments to parts, and return each found part's frame.
+def to_primitives(obj: PrimitivesObject, category) -> list[tuple[str, object]]:
+    """The request's primitives as ``(part, planner.perception.Primitive)`` (object frame);
+    ``ValueError`` for a part named twice or unknown to the category."""
+    from planner.perception import Primitive
 
-    vertices : (V, 3) float metres, faces : (F, 3) int, object frame.
-    Returns ``{part: (T_object_part (4, 4) float64, number of faces)}`` for the
-    parts of ``wanted`` that the mapping found.
-    """
-    from planner.grasp_planner import part_frame
-    from planner.segmentation import SegmentationParams, segment_mesh
-
-    try:
-        from planner.part_mapping import map_segments_to_parts
-    except ImportError as exc:
-        raise Unavailable(f"mesh transfer needs planner.part_mapping: {exc}") from None
-
-    seg = segment_mesh(vertices, faces, SegmentationParams())
-    mapping = map_segments_to_parts(vertices, faces, seg, category)
-    out = {}
-    for part in wanted:
-        segs = [s for s, p in mapping.items() if p == part]
-        idx = np.flatnonzero(np.isin(seg.segment, segs))
-        if idx.size:
-            out[part] = (part_frame(vertices, faces, idx), int(idx.size))
-    return out
-
-
-def primitive_part_frames(obj: PrimitivesObject, category, wanted: list[str]):
-    """Part frames of fitted primitives: the centre, with the object's canonical axes."""
     names = [p.part for p in obj.parts]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
@@ -97,59 +76,22 @@ def primitive_part_frames(obj: PrimitivesObject, category, wanted: list[str]):
     if unknown:
         raise ValueError(f"{category.name!r} has no part {unknown[0]!r} (parts: "
                          f"{', '.join(category.part_names)})")
-    out = {}
-    for prim in obj.parts:
-        if prim.part in wanted:
-            T = np.eye(4)
-            T[:3, 3] = prim.centre.array()
-            out[prim.part] = (T, None)
-    return out
+    return [(p.part, Primitive(p.type, p.centre.array(),
+                               np.stack([a.array() for a in p.axes], axis=1),
+                               np.asarray(p.size, dtype=np.float64), 0.0)) for p in obj.parts]
 
 
-def primitives_mesh(obj: PrimitivesObject) -> tuple[np.ndarray, np.ndarray]:
-    """One triangle mesh of all fitted primitives, object frame (for simulation).
-
-    Returns ``(vertices (V, 3) float64 metres, faces (F, 3) int64)``.
-    """
-    import trimesh
-
-    meshes = []
-    for prim in obj.parts:
-        a = np.stack([ax.array() for ax in prim.axes])  # rows: the primitive's axes
-        size = np.asarray(prim.size, dtype=np.float64)
-        T = np.eye(4)
-        T[:3, 3] = prim.centre.array()
-        if prim.type == "box":
-            T[:3, :3] = a.T
-            m = trimesh.creation.box(extents=size)
-        elif prim.type == "cylinder":  # trimesh's cylinder runs along its z: map it to axes[0]
-            T[:3, :3] = np.stack([a[1], a[2], a[0]], axis=1)
-            m = trimesh.creation.cylinder(radius=size[1] / 2, height=size[0], sections=32)
-        else:
-            m = trimesh.creation.icosphere(subdivisions=2, radius=size[0] / 2)
-        m.apply_transform(T)
-        meshes.append(m)
-    merged = trimesh.util.concatenate(meshes)
-    return np.asarray(merged.vertices, dtype=np.float64), np.asarray(merged.faces, dtype=np.int64)
-
-
-def simulate_grasps(vertices: np.ndarray, faces: np.ndarray, hand,
-                    T_object_tcp: np.ndarray) -> list:
-    """Close ``hand`` at each of (N, 4, 4) TCP poses on one object; the ``GraspOutcome`` s."""
-    from planner.grasp_planner import execute_grasp_at
-    from planner.sim import GraspSim
-
-    sim = GraspSim(vertices, faces, hand)
-    try:
-        return [execute_grasp_at(sim, hand, T) for T in T_object_tcp]
-    finally:
-        sim.close()
+def verification_out(v) -> Verification:
+    """A ``planner.verify.Verdict`` as the response's verification."""
+    return Verification(collision=bool(v.collision), force_closure=bool(v.force_closure),
+                        epsilon=float(v.epsilon), part_touch=float(v.part_touch),
+                        fingers_in_contact=int(v.fingers), reason=v.reason or None)
 
 
 def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None = None,
                  ) -> TransferResponse:
     """Answer a transfer request; ``mesh_bytes`` overrides a mesh object's base64 data."""
-    from server import pipeline
+    from server import pipeline, transfer
 
     cat = category_or_422(store, req.category)
     try:
@@ -167,7 +109,9 @@ def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None
     if isinstance(req.object, CloudObject):
         return run_cloud_transfer(store, settings, req, hand, wanted, excluded, mesh_bytes)
     T_robot_object = req.pose.matrix()
-
+    options = dict(category=cat.name, hand=hand, task=req.task, parts=wanted,
+                   max_grasps=req.max_grasps, include_unverified=req.include_unverified,
+                   complete=req.simulate)
     if isinstance(req.object, MeshObject):
         from planner import mesh_io
 
@@ -178,59 +122,56 @@ def run_transfer(store, settings, req: TransferRequest, mesh_bytes: bytes | None
                                       max_file_bytes=settings.max_upload_bytes)
         mesh = mesh_io.load_mesh_bytes(data, req.object.format, units=req.object.units,
                                        limits=limits, name="object")
-        frames = mesh_part_frames(mesh.vertices, mesh.faces, cat.name, wanted) if wanted else {}
-        source = "segmentation"
-        geometry = (mesh.vertices, mesh.faces)
+        res = transfer.transfer_mesh(store, mesh.vertices, mesh.faces, **options) if wanted \
+            else None
     else:
-        frames = primitive_part_frames(req.object, cat, wanted)
-        source = "primitive"
-        geometry = None
-
-    per_part = [
-        store.query_templates(category=cat.name, part=part, task=req.task, hand=hand.name,
-                              limit=req.max_grasps)
-        for part in frames
-    ]
-    rows = list(heapq.merge(*per_part, key=lambda r: (-r.transferability, r.id)))
-    rows = rows[:req.max_grasps]
+        prims = to_primitives(req.object, cat)
+        res = transfer.transfer_primitives(store, prims, **options)
+    joint_names = list(hand.joint_names)
+    joints_of: dict[int, np.ndarray | None] = {}
     grasps = []
-    if rows:
-        T_object_part = np.stack([frames[r.part_name][0] for r in rows])
-        T_part_tcp = np.stack([r.T_part_tcp for r in rows])
-        T_object_tcp = T_object_part @ T_part_tcp  # (N, 4, 4)
-        T_robot_tcp = T_robot_object @ T_object_tcp
-        joint_names = list(hand.joint_names)
-        joints_of: dict[int, np.ndarray | None] = {}
-        poses = poses_out(T_robot_tcp)
-        outcomes: list = [None] * len(rows)
-        if req.simulate:
-            if geometry is None:
-                geometry = primitives_mesh(req.object)
-            outcomes = simulate_grasps(*geometry, hand, T_object_tcp)
-        for rank, (r, pose, out) in enumerate(zip(rows, poses, outcomes, strict=True), start=1):
-            q = _source_joints(store, r.source_grasp_id, joints_of, len(joint_names))
-            if out is not None:
-                joints, joints_source = out.joints, "simulated"
+    ans = None if res is None else res.answer
+    if ans is not None and ans.grasps:
+        poses = poses_out(T_robot_object @ np.stack([g.T_obj_tcp for g in ans.grasps]))
+        for g, pose in zip(ans.grasps, poses, strict=True):
+            v = g.verdict
+            q = _source_joints(store, g.source_grasp_id, joints_of, len(joint_names)) \
+                if g.source == "template" else None
+            if req.simulate and v is not None:
+                joints, joints_source = v.joints, "simulated"
             elif q is not None:
                 joints, joints_source = q, "template_grasp"
             else:
                 joints, joints_source = hand.preshape, "preshape"
             grasps.append(TransferGrasp(
-                rank=rank, template_id=r.id, part=r.part_name,
-                transferability=float(r.transferability), pose=pose,
+                rank=g.rank, template_id=g.template_id, part=g.part,
+                transferability=g.transferability, pose=pose,
                 joints=np.asarray(joints, dtype=np.float64).tolist(), joint_names=joint_names,
-                joints_source=joints_source,
-                simulated=None if out is None else SimulatedGrasp(
-                    collision=bool(out.collision), fingers_in_contact=int(out.fingers),
-                    force_closure=bool(out.quality.force_closure),
-                    epsilon=float(out.quality.epsilon)),
+                joints_source=joints_source, source=g.source, verified=g.verified,
+                verification=None if v is None else verification_out(v),
+                simulated=None if not req.simulate or v is None else SimulatedGrasp(
+                    collision=v.reason in ("collision", "penetration"),
+                    fingers_in_contact=int(v.fingers), force_closure=bool(v.force_closure),
+                    epsilon=float(v.epsilon)),
             ))
-    parts = [TransferPart(part=p, source=source, pose=pose_out(T_robot_object @ T), n_faces=n)
-             for p, (T, n) in frames.items()]
+    frames = {} if res is None else res.frames
+    parts = [TransferPart(part=p, source=res.frame_source, pose=pose_out(T_robot_object @ T),
+                          n_faces=n) for p, (T, n) in frames.items()]
     return TransferResponse(
         category=cat.name, hand=hand.name, task=req.task, grasps=grasps, parts=parts,
         unmatched_parts=[p for p in wanted if p not in frames], excluded_parts=excluded,
+        verification_surface=None if ans is None else ans.surface,
+        too_wide_parts=[] if ans is None else [ExcludedPart(part=p, reason=why)
+                                               for p, why in ans.too_wide.items()],
+        message=None if ans is None or not frames else _message(ans),
     )
+
+
+def _message(ans) -> str:
+    """One line on what the answer holds."""
+    return (f"{ans.n_verified} verified of {ans.checks} checked on the {ans.surface} surface"
+            + (f" ({ans.adapted} templates adapted, {ans.planned} grasps planned)"
+               if ans.adapted or ans.planned else "")) if ans.surface else "ranked by T"
 
 
 def read_cloud_ply(data: bytes) -> np.ndarray:
@@ -272,7 +213,8 @@ def run_cloud_transfer(store, settings, req: TransferRequest, hand, wanted: list
         raise ValueError("no part of the category may be grasped for this task")
     res = online.transfer_from_cloud(
         store, pts, nrm, category=req.category, task=req.task, hand=hand.name, parts=wanted,
-        viewpoint=view, up=up, max_grasps=req.max_grasps, check=hand.name == "panda")
+        viewpoint=view, up=up, max_grasps=req.max_grasps, check=hand.name == "panda",
+        include_unverified=req.include_unverified)
     joint_names = list(hand.joint_names)
     grasps = [TransferGrasp(
         rank=g.rank, template_id=g.template_id, part=g.part,
@@ -280,7 +222,9 @@ def run_cloud_transfer(store, settings, req: TransferRequest, hand, wanted: list
         joints=hand.preshape.tolist(), joint_names=joint_names, joints_source="preshape",
         feasible=g.feasible, reason=g.reason or None,
         arm_joints=None if g.q_grasp is None else g.q_grasp.tolist(),
-        pregrasp_arm_joints=None if g.q_pregrasp is None else g.q_pregrasp.tolist())
+        pregrasp_arm_joints=None if g.q_pregrasp is None else g.q_pregrasp.tolist(),
+        source=g.source, verified=g.verified,
+        verification=None if g.verdict is None else verification_out(g.verdict))
         for g in res.grasps[:max(req.max_grasps, res.chosen + 1)]]
     m = res.match
     parts = [] if m is None else [
@@ -304,7 +248,9 @@ def run_cloud_transfer(store, settings, req: TransferRequest, hand, wanted: list
         category=req.category, hand=hand.name, task=req.task, grasps=grasps, parts=parts,
         unmatched_parts=[p for p in wanted if m is None or p not in m.parts],
         excluded_parts=excluded, chosen=None if res.chosen < 0 else res.chosen + 1,
-        failure=res.failure or None, message=res.message, primitives=prims)
+        failure=res.failure or None, message=res.message, primitives=prims,
+        verification_surface=res.surface,
+        too_wide_parts=[ExcludedPart(part=p, reason=why) for p, why in res.too_wide.items()])
 
 
 def _source_joints(store, grasp_id: int | None, cache: dict, n_joints: int) -> np.ndarray | None:
@@ -323,12 +269,9 @@ def _source_joints(store, grasp_id: int | None, cache: dict, n_joints: int) -> n
 @router.post("", response_model=TransferResponse, responses=_RESPONSES)
 async def transfer(req: TransferRequest, store: StoreDep, settings: SettingsDep,
                    _: Robot) -> Response:
-    """Ranked grasps (T descending) for a perceived object given as a mesh or primitives."""
-    if isinstance(req.object, PrimitivesObject) and not req.simulate:
-        # a few small matrix products and indexed queries: cheaper inline than a thread hop
-        result = run_transfer(store, settings, req)
-    else:  # segmentation, perception or simulation take seconds: keep the event loop free
-        result = await run_in_threadpool(run_transfer, store, settings, req)
+    """Grasps verified on the perceived object (mesh, primitives or cloud), best first."""
+    # segmentation, perception and verification take a while: keep the event loop free
+    result = await run_in_threadpool(run_transfer, store, settings, req)
     # serialised here: FastAPI would validate the model it was just built from once more
     return Response(result.model_dump_json(), media_type="application/json")
 
@@ -342,7 +285,7 @@ def transfer_upload(
     request: Annotated[str, Form(
         max_length=100_000,
         description="JSON of the transfer request without 'object' (category, hand, task, "
-                    "pose, parts, max_grasps)")],
+                    "pose, parts, max_grasps, simulate, include_unverified)")],
     format: Annotated[MeshFormat, Form()] = "ply",
     units: Annotated[Units, Form()] = "m",
     kind: Annotated[Literal["mesh", "cloud"], Form(

@@ -49,17 +49,29 @@ def hammer_templates(api):
     return ids, {"handle": T_a, "head": T_b}
 
 
+def _templates(out):
+    """The answer's template grasps by template id (verified or not)."""
+    return {g["template_id"]: g for g in out["grasps"] if g["source"] == "template"}
+
+
 def test_primitives_give_grasps_in_the_robot_frame(api, hammer_templates):
     ids, T_pt = hammer_templates
-    r = api.post("/api/v1/transfer", json=_request())
+    r = api.post("/api/v1/transfer", json=_request(include_unverified=True))
     assert r.status_code == 200, r.text
     out = r.json()
     assert out["frame"] == "robot" and out["unmatched_parts"] == [] and out["excluded_parts"] == []
-    assert [g["template_id"] for g in out["grasps"]] == [ids[1], ids[0], ids[2]]
-    assert [g["rank"] for g in out["grasps"]] == [1, 2, 3]
+    assert out["verification_surface"] == "primitives"
+    assert [g["rank"] for g in out["grasps"]] == list(range(1, len(out["grasps"]) + 1))
+    verified = [g["verified"] for g in out["grasps"]]
+    assert verified == sorted(verified, reverse=True)  # verified first
+    tmpl = _templates(out)
+    assert set(tmpl) == {ids[0], ids[1], ids[2]}
+    # the two offset templates put a finger into the head or the hand into the handle
+    for t in ids[:2]:
+        assert tmpl[t]["verified"] is False and tmpl[t]["verification"]["reason"]
     T_ro = rot_z(np.pi / 2)
     T_ro[:3, 3] = [1.0, 2.0, 0.5]
-    for g in out["grasps"][:2]:
+    for g in (tmpl[ids[0]], tmpl[ids[1]]):
         centre = HEAD_C if g["part"] == "head" else HANDLE_C
         expect = T_ro @ translation(*centre) @ T_pt[g["part"]]
         pose = g["pose"]
@@ -67,12 +79,12 @@ def test_primitives_give_grasps_in_the_robot_frame(api, hammer_templates):
                                [pose["orientation"][k] for k in "xyzw"])
         np.testing.assert_allclose(got, expect, atol=1e-9)
     # head grasp at head centre + 4 cm along the object's y, which the robot sees along -x
-    p = out["grasps"][0]["pose"]["position"]
+    p = tmpl[ids[1]]["pose"]["position"]
     np.testing.assert_allclose([p["x"], p["y"], p["z"]], [1.0 - 0.04, 2.0 + 0.03, 0.8], atol=1e-9)
     # handle template turned 90 deg in the part, object turned 90 deg: 180 deg about z
-    q = out["grasps"][1]["pose"]["orientation"]
+    q = tmpl[ids[0]]["pose"]["orientation"]
     np.testing.assert_allclose([q["x"], q["y"], q["z"], q["w"]], [0, 0, 1, 0], atol=1e-9)
-    g0, g1 = out["grasps"][:2]
+    g0, g1 = tmpl[ids[1]], tmpl[ids[0]]
     assert g0["joints"] == [0.011, 0.012] and g0["joints_source"] == "template_grasp"
     assert g1["joints"] == [0.04, 0.04] and g1["joints_source"] == "preshape"
     assert g0["joint_names"] == ["panda_finger_joint1", "panda_finger_joint2"]
@@ -84,20 +96,22 @@ def test_primitives_give_grasps_in_the_robot_frame(api, hammer_templates):
 
 def test_transfer_rules_task_parts_and_limit(api, hammer_templates):
     ids, _ = hammer_templates
-    out = api.post("/api/v1/transfer", json=_request(task="handover")).json()
-    assert [g["template_id"] for g in out["grasps"]] == [ids[1]]  # handle left free
+    every = {"include_unverified": True}
+    out = api.post("/api/v1/transfer", json=_request(task="handover", **every)).json()
+    assert set(_templates(out)) == {ids[1]}  # handle left free
+    assert {g["part"] for g in out["grasps"]} == {"head"}
     assert out["excluded_parts"][0]["part"] == "handle"
-    out = api.post("/api/v1/transfer", json=_request(parts=["handle"])).json()
-    assert [g["template_id"] for g in out["grasps"]] == [ids[0]]
-    out = api.post("/api/v1/transfer", json=_request(max_grasps=1)).json()
-    assert [g["template_id"] for g in out["grasps"]] == [ids[1]]
+    out = api.post("/api/v1/transfer", json=_request(parts=["handle"], **every)).json()
+    assert set(_templates(out)) == {ids[0]} and {g["part"] for g in out["grasps"]} == {"handle"}
+    out = api.post("/api/v1/transfer", json=_request(max_grasps=1, **every)).json()
+    assert len(out["grasps"]) == 1
     one_part = _primitives()
     one_part["parts"] = one_part["parts"][:1]
-    out = api.post("/api/v1/transfer", json=_request(object=one_part)).json()
+    out = api.post("/api/v1/transfer", json=_request(object=one_part, **every)).json()
     assert out["unmatched_parts"] == ["handle"] and {g["part"] for g in out["grasps"]} == {"head"}
-    out = api.post("/api/v1/transfer", json=_request(hand="barrett_bh8")).json()
-    assert [g["template_id"] for g in out["grasps"]] == [ids[3]]
-    assert len(out["grasps"][0]["joints"]) == 8
+    out = api.post("/api/v1/transfer", json=_request(hand="barrett_bh8", **every)).json()
+    assert ids[3] in _templates(out)
+    assert all(len(g["joints"]) == 8 for g in out["grasps"])
 
 
 def _bad(**over):
@@ -162,7 +176,8 @@ def test_mesh_transfer_segments_maps_and_frames_parts(api):
     (obj,) = dataset.generate_dataset({"hammer": 1}, seed=987, resolution=24)
     (tid,) = api.store.add_templates([template_row("hammer", "handle", 0.8)])
     data = base64.b64encode(_ply(obj)).decode()
-    body = _request(object={"kind": "mesh", "format": "ply", "data_base64": data})
+    body = _request(object={"kind": "mesh", "format": "ply", "data_base64": data},
+                    include_unverified=True)
     r = api.post("/api/v1/transfer", json=body)
     assert r.status_code == 200, r.text
     out = r.json()
@@ -175,9 +190,11 @@ def test_mesh_transfer_segments_maps_and_frames_parts(api):
     expect = (T_ro @ gt)[:3, 3]
     got = [parts["handle"]["pose"]["position"][k] for k in "xyz"]
     np.testing.assert_allclose(got, expect, atol=0.02)
-    (g,) = out["grasps"]  # identity template: the TCP is at the handle frame
-    assert g["template_id"] == tid
+    g = _templates(out)[tid]  # identity template: the TCP is at the handle frame
     np.testing.assert_allclose([g["pose"]["position"][k] for k in "xyz"], got, atol=1e-9)
+    # approaching along the handle's axis, the open hand is in the handle
+    assert g["verified"] is False and g["verification"]["reason"] == "collision"
+    assert out["verification_surface"] == "mesh"
     # the same mesh as a multipart upload gets the same answer
     meta = {k: v for k, v in body.items() if k != "object"}
     r = api.post("/api/v1/transfer/upload", files={"file": ("hammer.ply", _ply(obj))},
@@ -217,15 +234,23 @@ def test_simulate_closes_the_hand_on_the_primitives(api):
         {"part": "handle", "type": "cylinder", "centre": {"x": 0.0, "y": 0.0, "z": 0.05},
          "axes": [{"x": 0, "y": 0, "z": 1}, {"x": 1, "y": 0, "z": 0}, {"x": 0, "y": 1, "z": 0}],
          "size": [0.08, 0.03, 0.03]}]}
-    r = api.post("/api/v1/transfer", json=_request(object=obj, simulate=True))
+    r = api.post("/api/v1/transfer", json=_request(object=obj, simulate=True,
+                                                   include_unverified=True))
     assert r.status_code == 200, r.text
-    head, handle = r.json()["grasps"]
-    assert (head["template_id"], handle["template_id"]) == tuple(ids)
+    out = r.json()["grasps"]
+    by = {(g["source"], g["template_id"]): g for g in out}
+    head, handle = by[("template", ids[0])], by[("template", ids[1])]
     assert head["joints_source"] == "simulated"
     np.testing.assert_allclose(head["joints"], [0.015, 0.015], atol=5e-4)
     assert head["simulated"]["force_closure"] and not head["simulated"]["collision"]
     assert head["simulated"]["fingers_in_contact"] == 2
+    # it holds, but 10 cm back along its approach (the pre-grasp) the hand is in the
+    # handle below: not verified; moved on the head by the adaptation, it is
+    assert head["verification"]["reason"] == "approach_collision" and not head["verified"]
+    assert out[0]["source"] == "adapted" and out[0]["template_id"] == ids[0]
+    assert out[0]["verified"] and out[0]["part"] == "head"
     # the TCP at the handle's centre puts the hand inside the cylinder
     assert handle["simulated"]["collision"] and handle["joints"] == [0.04, 0.04]
+    assert handle["verification"]["reason"] == "collision"
     r = api.post("/api/v1/transfer", json=_request(object=obj, simulate=True, max_grasps=51))
     assert r.status_code == 422 and "max_grasps must be <= 50" in r.text
