@@ -120,6 +120,8 @@ class Verdict:
         force_closure, epsilon: of the contacts (False, 0 unless computed).
         joints: (J,) finger joints after closing (the preshape if not closed).
         contacts: the contacts after closing, object frame.
+        gap: distance (m) of the hand's grasp centre from the part's surface (its
+            nearest vertex): how far a grasp that closes on nothing is off the part.
     """
 
     T_obj_tcp: np.ndarray
@@ -133,6 +135,7 @@ class Verdict:
     epsilon: float = 0.0
     joints: np.ndarray | None = None
     contacts: Contacts = field(default_factory=Contacts.empty)
+    gap: float = 0.0
 
     @property
     def verified(self) -> bool:
@@ -141,14 +144,15 @@ class Verdict:
 
     def score(self) -> float:
         """What :func:`adapt` maximises: ``1 + epsilon`` when verified; below 0
-        otherwise, rising with the overlap's shrinking depth and the checks passed."""
+        otherwise, rising with the overlap's shrinking depth, the checks passed, the
+        share of contacts on the part and the grasp centre's nearness to the part."""
         if self.verified:
             return 1.0 + self.epsilon
         if self.reason == "collision":
             depth = 1.0 if not np.isfinite(self.clearance) else min(-self.clearance / 0.01, 1.0)
             return -2.0 - depth
         step = REASONS.index(self.reason)  # 1 .. 5: how far the checks got
-        return -1.0 + 0.2 * step + 0.1 * self.part_touch
+        return -1.0 + 0.2 * step + 0.1 * self.part_touch - 0.1 * min(self.gap / 0.05, 1.0)
 
 
 class Verifier:
@@ -177,6 +181,7 @@ class Verifier:
         self.sim = GraspSim(surface.vertices, surface.faces, hand, cache_dir=cache_dir)
         self.checks = 0
         self._balls: tuple[np.ndarray, np.ndarray] | None = None
+        self._trees: dict[str, object] = {}
 
     def close(self) -> None:
         """Release the simulation (idempotent)."""
@@ -213,6 +218,7 @@ class Verifier:
                   else "fewer_than_two_fingers" if fingers < 2
                   else "off_part" if touch <= self.params.min_part_touch else "")
         q = GraspQuality(0.0, False, len(contacts), 0.0)
+        gap = self.gap(T, part) if reason in ("fewer_than_two_fingers", "off_part") else 0.0
         if fingers >= 2 and not penetrates and (not reason or self.complete):
             centre, radius = sim.centre_radius
             q = grasp_quality(contacts.points, contacts.normals, center=centre, radius=radius,
@@ -220,7 +226,7 @@ class Verifier:
         if not reason and not q.force_closure:
             reason = "not_force_closure"
         return Verdict(T, part, reason, blocked or penetrates, clear, fingers, touch,
-                       bool(q.force_closure), float(q.epsilon), joints, contacts)
+                       bool(q.force_closure), float(q.epsilon), joints, contacts, gap)
 
     def part_touch(self, points: np.ndarray, part: str) -> float:
         """Share of ``points`` (N, 3) on ``part``'s faces (:func:`planner.contacts.part_touch`).
@@ -240,6 +246,21 @@ class Verifier:
         near = np.flatnonzero(np.linalg.norm(centres - c, axis=1) <= r + radii)
         sub = trimesh.Trimesh(self.surface.vertices, self.surface.faces[near], process=False)
         return part_touch(pts, sub, self.surface.part_mask(part)[near])
+
+    def gap(self, T_obj_tcp: np.ndarray, part: str) -> float:
+        """Distance (m) of the hand's grasp centre at ``T_obj_tcp`` from ``part``'s nearest
+        vertex (inf for a part the surface lacks)."""
+        if part not in self._trees:
+            from scipy.spatial import cKDTree
+
+            s = self.surface
+            vi = np.unique(s.faces[s.part_mask(part)])
+            self._trees[part] = cKDTree(s.vertices[vi]) if len(vi) else None
+        tree = self._trees[part]
+        if tree is None:
+            return np.inf
+        gcp = T_obj_tcp[:3, :3] @ self.hand.gcp_tcp + T_obj_tcp[:3, 3]
+        return float(tree.query(gcp)[0])
 
     def _face_balls(self) -> tuple[np.ndarray, np.ndarray]:
         """(F, 3) face centroids and (F,) radii of the balls about them holding the faces."""

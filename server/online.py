@@ -45,12 +45,14 @@ FAILURES = ("perception", "matching", "no_templates", "no_feasible_grasp", "no_v
 ``no_verified_grasp`` when no template, adapted template or planned grasp holds the
 object's surface, ``no_feasible_grasp`` when the arm reaches none of those that do."""
 
-SURFACES = ("hulls", "primitives")
+SURFACES = ("primitives", "hulls")
 """Surfaces of a cloud grasps can be verified on (:mod:`planner.surfaces`)."""
 
-CLOUD_SURFACE = "hulls"
+CLOUD_SURFACE = "primitives"
 """The surface a cloud's grasps are verified on by default: the most faithful of
-:data:`SURFACES` measured against the true meshes (``python -m bench.verify_surface``)."""
+:data:`SURFACES` measured against the true meshes (``python -m bench.verify_surface``:
+on 25 novel objects, 86.5 % of 690 template poses got the true mesh's verdict on the
+primitives, 84.6 % on the hulls; the first pose verified was right 22 and 18 times)."""
 
 HANDOVER_TASK = "handover"
 

@@ -602,8 +602,8 @@ class TransferResponse(BaseModel):
                                                      "primitive fitted to each segment")
     verification_surface: Literal["mesh", "primitives", "hulls"] | None = Field(
         default=None, description="what the grasps were verified on: the mesh sent, the "
-        "primitives sent or fitted, or (cloud) the convex hulls of the matched segments "
-        "completed by the category's symmetries")
+        "primitives sent or (cloud) fitted to the matched segments, or the convex hulls of "
+        "the matched segments completed by the category's symmetries")
     too_wide_parts: list[ExcludedPart] = Field(
         default_factory=list, description="parts wider than the hand's opening in every "
         "direction, and why: they are not grasped across")

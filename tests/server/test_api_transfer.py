@@ -94,6 +94,18 @@ def test_primitives_give_grasps_in_the_robot_frame(api, hammer_templates):
                                [1.0, 2.0, 0.62], atol=1e-9)
 
 
+def test_unverified_grasps_come_back_only_on_request_with_their_reasons(api, hammer_templates):
+    out = api.post("/api/v1/transfer", json=_request()).json()
+    assert out["grasps"] and all(g["verified"] for g in out["grasps"])
+    assert all(g["verification"]["reason"] is None for g in out["grasps"])
+    every = api.post("/api/v1/transfer", json=_request(include_unverified=True)).json()
+    assert [g for g in every["grasps"] if g["verified"]] == out["grasps"]
+    failed = [g for g in every["grasps"] if not g["verified"]]
+    assert failed and all(g["verification"]["reason"] in (
+        "collision", "approach_collision", "penetration", "fewer_than_two_fingers", "off_part",
+        "not_force_closure") for g in failed)
+
+
 def test_transfer_rules_task_parts_and_limit(api, hammer_templates):
     ids, _ = hammer_templates
     every = {"include_unverified": True}
@@ -127,6 +139,9 @@ def _bad(**over):
     (_bad(pose={"position": {"x": 1e6, "y": 0, "z": 0},
                 "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}), "less than or equal"),
     (_bad(max_grasps=0), "greater than or equal"),
+    (_bad(include_unverified="maybe"), "valid boolean"),
+    (_bad(include_unverified=None), "valid boolean"),
+    (_bad(verification_surface="mesh"), "Extra inputs are not permitted"),
     (_bad(object={"kind": "point_cloud"}), "kind"),
     (_bad(object=_primitives(parts=[])), "at least 1"),
     (_bad(object={"kind": "primitives", "parts": [

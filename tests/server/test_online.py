@@ -58,11 +58,30 @@ def test_a_hammer_cloud_gets_a_feasible_handle_grasp_in_the_robot_frame(store, h
     # the template's TCP sits on the part origin (turned about the axis, maybe backed off)
     assert np.linalg.norm(g.T_robot_tcp[:3, 3] - T_true[:3, 3]) < 0.03
     assert g.T_robot_tcp[:3, 2] @ UP < -0.5  # from above: the table is below
-    # every grasp before the chosen one was checked and refused with a reason
+    # verified on the primitives fitted to the cloud's segments, then checked on the arm:
+    # every verified grasp before the chosen one was refused by the arm with a reason
+    assert res.surface == online.CLOUD_SURFACE == "primitives"
+    assert g.verified and g.verdict.force_closure and g.verdict.part_touch > 0.5
+    assert all(x.verified for x in res.grasps)
     assert all(x.feasible is False and x.reason for x in res.grasps[:res.chosen])
     d = res.to_json_dict()
     assert d["chosen"] == res.chosen and {p["part"] for p in d["parts"]} == {"head", "handle"}
     assert len(d["primitives"]) == res.scene.objects[res.object_index].n_segments
+
+
+def test_the_cloud_can_be_verified_on_its_completed_segment_hulls(store, hammer_scene):
+    res = online.transfer_from_cloud(store, hammer_scene[2], category="hammer", task="use",
+                                     viewpoint=EYE, up=UP, surface="hulls", check=False)
+    assert res.surface == "hulls" and res.failure == "" and res.chosen == -1
+    assert res.grasps and all(g.verified for g in res.grasps)
+    everything = online.transfer_from_cloud(store, hammer_scene[2], category="hammer",
+                                            task="use", viewpoint=EYE, up=UP, check=False,
+                                            include_unverified=True, max_grasps=50)
+    flags = [g.verified for g in everything.grasps]
+    assert flags == sorted(flags, reverse=True) and False in flags  # the failed ones last
+    assert all(g.verdict.reason for g in everything.grasps if not g.verified)
+    with pytest.raises(ValueError, match="surface must be one of"):
+        online.transfer_from_cloud(store, hammer_scene[2], category="hammer", surface="cloud")
 
 
 def test_statistics_are_learned_once_and_stored(store, hammer_scene):
@@ -148,6 +167,8 @@ def test_rest_transfer_accepts_a_cloud_as_rows_and_as_a_ply_upload(api, hammer_s
     assert chosen["feasible"] is True and len(chosen["arm_joints"]) == 7
     assert {p["part"] for p in out["parts"]} == {"head", "handle"}
     assert all(p["source"] == "cloud" for p in out["parts"])
+    assert out["verification_surface"] == "primitives" and chosen["verified"] is True
+    assert chosen["verification"]["reason"] is None and chosen["source"] == "template"
     assert out["primitives"] and out["primitives"][0]["type"] in ("cylinder", "box", "sphere")
     # the same cloud, sparser, as a binary PLY upload
     sub = cloud[np.random.default_rng(0).choice(len(cloud), 15_000, replace=False)]
