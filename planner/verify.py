@@ -96,7 +96,7 @@ class VerifyParams:
     plan_candidates: int = 40
     """Planner candidates per part when no template can be made to verify."""
     width_directions: int = 256
-    """Directions (besides the hull's facet normals) a part's width is measured along."""
+    """Directions a part's narrowest width is first searched along (:func:`part_width`)."""
     mu: float = DEFAULT_MU
     edges: int = DEFAULT_EDGES
 
@@ -231,9 +231,9 @@ class Verifier:
     def part_touch(self, points: np.ndarray, part: str) -> float:
         """Share of ``points`` (N, 3) on ``part``'s faces (:func:`planner.contacts.part_touch`).
 
-        Contacts lie on the surface, so the face nearest to each is one that
-        reaches into the ball around the points: the search runs on those faces
-        only, which saves building a face tree of the whole object per request.
+        Contacts lie on the surface, so the face nearest to each is one whose
+        bounding ball holds it: the search runs on those faces only, which saves
+        building a face tree of the whole object per request.
         """
         import trimesh
 
@@ -241,9 +241,9 @@ class Verifier:
         if len(pts) == 0:
             return 0.0
         centres, radii = self._face_balls()
-        c = pts.mean(axis=0)
-        r = float(np.linalg.norm(pts - c, axis=1).max()) + 1e-6
-        near = np.flatnonzero(np.linalg.norm(centres - c, axis=1) <= r + radii)
+        # faces whose bounding ball reaches a point (the point's own face does)
+        d2 = ((centres[None] - pts[:, None]) ** 2).sum(axis=2)
+        near = np.flatnonzero((d2 <= (radii + 1e-6)[None] ** 2).any(axis=0))
         sub = trimesh.Trimesh(self.surface.vertices, self.surface.faces[near], process=False)
         return part_touch(pts, sub, self.surface.part_mask(part)[near])
 
@@ -326,10 +326,11 @@ def part_width(vertices: np.ndarray, faces: np.ndarray, part_faces: np.ndarray, 
     """Smallest width (m) of a part over all directions: what a hand closing across it
     must span at least.
 
-    The width along a direction is the extent of the part's convex hull along it;
-    the minimum is taken over the hull's facet normals and ``directions`` more
-    spread over the sphere (a slight overestimate where the narrowest direction
-    meets two hull edges).
+    The width along a unit direction is the extent of the part's convex hull along
+    it. ``directions`` directions spread over the half sphere find the narrowest
+    region, and a pattern search from the three best (its step halved whenever no
+    neighbour is narrower) refines it: a long, thin part's width grows fast with
+    the angle off its narrowest direction.
 
     Args:
         vertices: (V, 3) float, metres. faces: (F, 3) int.
@@ -343,18 +344,37 @@ def part_width(vertices: np.ndarray, faces: np.ndarray, part_faces: np.ndarray, 
     pts = np.asarray(vertices, dtype=np.float64)[np.unique(f[idx])]
     if len(pts) < 4:
         return 0.0
-    k = np.arange(directions) + 0.5
-    z = 1.0 - k / directions  # a half sphere is enough: widths are symmetric
-    phi = k * math.pi * (3.0 - math.sqrt(5.0))
-    rho = np.sqrt(1.0 - z * z)
-    dirs = np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z])
     try:
-        hull = ConvexHull(pts)
+        pts = pts[ConvexHull(pts).vertices]
     except (QhullError, ValueError):  # flat or degenerate: its thinnest direction is ~0
         return 0.0
-    dirs = np.concatenate([dirs, hull.equations[:, :3]])
-    proj = pts[hull.vertices] @ dirs.T
-    return float((proj.max(axis=0) - proj.min(axis=0)).min())
+
+    def width(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        d = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)],
+                     axis=-1).reshape(-1, 3)
+        proj = pts @ d.T
+        return (proj.max(axis=0) - proj.min(axis=0)).reshape(np.shape(theta))
+
+    k = np.arange(directions) + 0.5
+    theta = np.arccos(1.0 - k / directions)  # the upper half sphere, evenly
+    phi = k * math.pi * (3.0 - math.sqrt(5.0))
+    w = width(theta, phi)
+    best = np.argsort(w)[:3]
+    t, p, wb = theta[best], phi[best], w[best]
+    step = np.full(len(t), math.sqrt(2.0 * math.pi / directions))
+    moves = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)],
+                     dtype=np.float64)
+    for _ in range(24):
+        tt = t[:, None] + step[:, None] * moves[None, :, 0]
+        pp = p[:, None] + step[:, None] * moves[None, :, 1] / np.maximum(np.sin(t[:, None]),
+                                                                         0.05)
+        ww = width(tt, pp)
+        j = np.argmin(ww, axis=1)
+        better = ww[np.arange(len(t)), j] < wb
+        r = np.flatnonzero(better)
+        t[r], p[r], wb[r] = tt[r, j[r]], pp[r, j[r]], ww[r, j[r]]
+        step[~better] *= 0.5
+    return float(wb.min())
 
 
 def too_wide(width: float, opening: float, hand: str) -> str:

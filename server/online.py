@@ -400,7 +400,7 @@ def _ranked(g) -> RankedGrasp:
 # -- the simulated robot ------------------------------------------------------------------
 
 TRIAL_OUTCOMES = ("success", "perception", "matching", "no_templates", "no_feasible_grasp",
-                  "slipped")
+                  "slipped", "no_verified_grasp")
 """How a simulated trial ends: success, or the stage that failed."""
 
 NOVEL_SEED_BASE = 1_000_003
@@ -424,6 +424,7 @@ class TrialResult:
     part: str | None = None
     template_id: int | None = None
     rank: int | None = None
+    source: str | None = None
     lift: float = 0.0
     frame_error: float | None = None
     seconds: dict[str, float] = field(default_factory=dict)
@@ -472,12 +473,13 @@ def ensure_templates(store: Store, category: str, hand: str = "panda", *, per_pa
 
 def run_trial(store: Store, category: str, index: int, *, dataset_seed: int,
               task: str | None = None, hand: str = "panda", parts: list[str] | None = None,
-              sim_params=None, on_result=None) -> TrialResult:
+              sim_params=None, on_result=None, verify: bool = True) -> TrialResult:
     """One simulated pick of novel object ``index`` of ``category`` (data-set seed
     ``dataset_seed``): drop it on the table, capture the depth cloud, transfer,
     execute the chosen grasp, lift 15 cm and check it is held 2 s later.
 
-    ``on_result(scene, capture, online)`` is called before execution (the viewer).
+    ``on_result(scene, capture, online)`` is called before execution (the viewer);
+    ``verify=False`` chooses by T and the arm alone (as before verification).
     """
     from planner import feasibility
     from planner.dataset import generate_object
@@ -495,7 +497,8 @@ def run_trial(store: Store, category: str, index: int, *, dataset_seed: int,
         t1 = time.perf_counter()
         res = transfer_from_cloud(store, cap.points, category=category, task=task, hand=hand,
                                   parts=parts, viewpoint=cap.viewpoint,
-                                  up=np.array([0.0, 0.0, 1.0]), arm=arm, seed=index)
+                                  up=np.array([0.0, 0.0, 1.0]), arm=arm, seed=index,
+                                  verify=verify)
         sec = {"setup": t1 - t0, "online": time.perf_counter() - t1}
         if on_result is not None:
             on_result(scene, cap, res)
@@ -512,8 +515,8 @@ def run_trial(store: Store, category: str, index: int, *, dataset_seed: int,
     msg = (f"held {100 * out.lift:.1f} cm up" if out.held else
            f"not held: object {100 * out.lift:.1f} cm above rest, {out.contacts} finger contacts")
     return TrialResult(**base, outcome=outcome, message=msg, part=g.part,
-                       template_id=g.template_id, rank=g.rank, lift=out.lift, frame_error=err,
-                       seconds=sec)
+                       template_id=g.template_id, rank=g.rank, source=g.source, lift=out.lift,
+                       frame_error=err, seconds=sec)
 
 
 def _frame_error(obj, T_world_obj: np.ndarray, T_robot_part: np.ndarray, part: str) -> float:

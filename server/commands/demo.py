@@ -75,24 +75,25 @@ def cmd_demo_robot(args: argparse.Namespace) -> int:
 
             for i in range(args.trials):
                 r = online.run_trial(store, cat, i, dataset_seed=seed, task=args.task,
-                                     on_result=show)
+                                     on_result=show, verify=not args.no_verify)
                 results.append(r)
                 err = ("" if r.frame_error is None
                        else f", part frame off {100 * r.frame_error:.1f} cm")
                 print(f"  {cat} #{i:<3} {r.outcome:<18} {r.message}"
-                      + (f" (part {r.part}, rank {r.rank}{err})" if r.part else ""))
+                      + (f" (part {r.part}, rank {r.rank}, {r.source}{err})" if r.part else ""))
     summary = online.summarize_trials(results)
     print(f"{'category':<13} {'trials':>6} {'success':>8} {'rate':>6} {'percept.':>8} "
-          f"{'matching':>8} {'no tmpl':>7} {'no feas.':>8} {'slipped':>7}")
+          f"{'matching':>8} {'no tmpl':>7} {'no verif.':>9} {'no feas.':>8} {'slipped':>7}")
     for cat, row in summary.items():
         print(f"{cat:<13} {row['trials']:>6} {row['success']:>8} {row['success_rate']:>6.0%} "
               f"{row['perception']:>8} {row['matching']:>8} {row['no_templates']:>7} "
-              f"{row['no_feasible_grasp']:>8} {row['slipped']:>7}")
+              f"{row['no_verified_grasp']:>9} {row['no_feasible_grasp']:>8} {row['slipped']:>7}")
     if args.json:
         write_json(args.json, {"seed": seed, "summary": summary, "trials": [
             {"category": r.category, "index": r.index, "outcome": r.outcome,
              "message": r.message, "part": r.part, "rank": r.rank, "lift": r.lift,
-             "frame_error": r.frame_error, "seconds": r.seconds} for r in results]})
+             "frame_error": r.frame_error, "seconds": r.seconds, "source": r.source}
+            for r in results]})
     if viewer is not None:
         print("serving the last trial; Ctrl-C to stop")
         try:
@@ -127,8 +128,11 @@ def add_parsers(sub: Subparsers) -> None:
             "The online phase in pybullet: a novel object of the category (generated with a "
             "data-set seed no stored object has) is dropped on a table, a depth camera gives a "
             "noisy partial cloud, perception and part matching find its parts, the templates "
-            "of the wanted parts are checked in order of T for Panda IK and collisions, and the "
-            "arm executes the first feasible one: pre-grasp, approach, close, 15 cm lift. A "
+            "of the wanted parts are verified in order of T on the primitives fitted to the "
+            "object's segments (open hand and approach free, fingers closed to contact, "
+            "contacts on the part, force closure; failing templates adapted, else grasps "
+            "planned on the object), the verified ones checked for Panda IK and collisions, and "
+            "the arm executes the first feasible one: pre-grasp, approach, close, 15 cm lift. A "
             "trial succeeds if the object is still held 2 s after the lift. Builds the "
             "category's templates first if the store has none."
         ),
@@ -141,6 +145,9 @@ def add_parsers(sub: Subparsers) -> None:
                    help="data-set seed of the novel objects (default: one not in the store)")
     c.add_argument("--per-part", type=int, default=30,
                    help="template candidates per part if templates must be built (30)")
+    c.add_argument("--no-verify", action="store_true",
+                   help="choose by T and the arm's check alone, without verifying grasps on "
+                        "the object (as before verification; for comparison)")
     c.add_argument("--gui-port", type=int, default=None, metavar="P",
                    help="show each trial in the browser (viser) on this port")
     add_json_option(c, help="write every trial as JSON", metavar="FILE")
