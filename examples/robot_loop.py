@@ -92,8 +92,10 @@ def run_trial(url: str, key: str, category: str, index: int, *, seed: int = NOVE
         plan = Feasibility(True, "", np.array(g["arm_joints"]), np.array(g["pregrasp_arm_joints"]),
                            T, 0.0)
         out = robot.execute(plan, arm)
-    what = (f"{g['part']} grasp {g['rank']} (template {g['template_id']}, "
-            f"T {g['transferability']:.2f})")
+    what = (f"{g['part']} grasp {g['rank']} (planned on the object)"
+            if g["template_id"] is None else
+            f"{g['part']} grasp {g['rank']} ({g.get('source', 'template')} "
+            f"{g['template_id']}, T {g['transferability']:.2f})")
     if out.held:
         return "success", f"{what}: held {100 * out.lift:.1f} cm up"
     return "slipped", f"{what}: object {100 * out.lift:.1f} cm above its rest pose"

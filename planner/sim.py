@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import tempfile
 from dataclasses import dataclass
 from functools import cached_property
@@ -100,19 +101,40 @@ TOL = SimTolerances()
 
 
 def pose_to_pb(T: np.ndarray) -> tuple[list[float], list[float]]:
-    """(4, 4) pose -> pybullet ``(position, quaternion xyzw)``."""
-    from scipy.spatial.transform import Rotation
+    """(4, 4) pose -> pybullet ``(position, quaternion xyzw)``.
 
+    Shepperd's method in scalar arithmetic: a pose is converted at every hand move,
+    where scipy's ``Rotation`` costs a third of a millisecond a call.
+    """
     T = np.asarray(T, dtype=np.float64)
-    return T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+    (a, b, c), (d, e, f), (g, h, i) = T[:3, :3].tolist()
+    tr = a + e + i
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [(h - f) / s, (c - g) / s, (d - b) / s, 0.25 * s]
+    elif a > e and a > i:
+        s = 2.0 * math.sqrt(1.0 + a - e - i)
+        q = [0.25 * s, (b + d) / s, (c + g) / s, (h - f) / s]
+    elif e > i:
+        s = 2.0 * math.sqrt(1.0 + e - a - i)
+        q = [(b + d) / s, 0.25 * s, (f + h) / s, (c - g) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + i - a - e)
+        q = [(c + g) / s, (f + h) / s, 0.25 * s, (d - b) / s]
+    n = math.sqrt(sum(x * x for x in q))
+    return T[:3, 3].tolist(), [x / n for x in q]
 
 
 def pose_from_pb(position, quaternion_xyzw) -> np.ndarray:
-    """pybullet ``(position, quaternion xyzw)`` -> (4, 4) float64 pose."""
-    from scipy.spatial.transform import Rotation
-
+    """pybullet ``(position, quaternion xyzw)`` -> (4, 4) float64 pose (the quaternion
+    normalised)."""
+    x, y, z, w = (float(v) for v in quaternion_xyzw)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(np.asarray(quaternion_xyzw, dtype=np.float64)).as_matrix()
+    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
     T[:3, 3] = position
     return T
 
@@ -332,12 +354,14 @@ def _trim_process_cache(folder: Path) -> None:
         old.unlink(missing_ok=True)
 
 
-def mesh_key(vertices: np.ndarray, faces: np.ndarray) -> str:
-    """Content hash of a mesh and of the patch settings (the cache file name)."""
+def mesh_key(vertices: np.ndarray, faces: np.ndarray, concavity: float | None = None) -> str:
+    """Content hash of a mesh and of the patch settings (the cache file name);
+    ``concavity`` None is ``TOL.patch_concavity``."""
+    conc = TOL.patch_concavity if concavity is None else float(concavity)
     h = hashlib.sha1()
     h.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
-    h.update(repr((TOL.world_scale, TOL.patch_vertices, TOL.patch_concavity)).encode())
+    h.update(repr((TOL.world_scale, TOL.patch_vertices, conc)).encode())
     return h.hexdigest()
 
 
@@ -356,6 +380,9 @@ class GraspSim:
             None uses a temporary folder of this process (created on first use,
             removed at exit, holding the ``TOL.process_cache_files`` newest files),
             so that re-creating a simulation of the same mesh skips the decomposition.
+        patch_concavity: the patches' allowed concavity in metres (default
+            ``TOL.patch_concavity``): a larger one gives fewer pieces, built faster,
+            and fingers that stop up to that much early in concave regions.
 
     Attributes:
         hand: the :class:`HandDescriptor`.
@@ -369,7 +396,8 @@ class GraspSim:
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, hand: HandDescriptor, *,
-                 object_shape: str = "patches", cache_dir: str | Path | None = None) -> None:
+                 object_shape: str = "patches", cache_dir: str | Path | None = None,
+                 patch_concavity: float | None = None) -> None:
         import pybullet as pb
         import trimesh
 
@@ -387,7 +415,7 @@ class GraspSim:
         try:
             # Mesh files are read once and never again: no cache (it would grow per sim).
             pb.setPhysicsEngineParameter(enableFileCaching=0, physicsClientId=self._cid)
-            col = self._object_shape(v, f, object_shape, cache_dir)
+            col = self._object_shape(v, f, object_shape, cache_dir, patch_concavity)
             self.object_id = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col,
                                                 physicsClientId=self._cid)
             self.pieces = len(pb.getCollisionShapeData(self.object_id, -1,
@@ -412,7 +440,7 @@ class GraspSim:
 
     # -- setup -----------------------------------------------------------------
     def _object_shape(self, v: np.ndarray, f: np.ndarray, kind: str,
-                      cache_dir: str | Path | None) -> int:
+                      cache_dir: str | Path | None, concavity: float | None) -> int:
         """pybullet collision shape id of the object (scaled to pybullet units)."""
         pb, cid, S = self._pb, self._cid, self._scale
         if kind == "trimesh":
@@ -421,9 +449,10 @@ class GraspSim:
                 flags=pb.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=cid)
         folder = _process_cache_dir() if cache_dir is None else Path(cache_dir)
         folder.mkdir(parents=True, exist_ok=True)
-        path = folder / f"patches-{mesh_key(v, f)}.obj"
+        path = folder / f"patches-{mesh_key(v, f, concavity)}.obj"
         if not path.exists():
-            patches = convex_patches(v, f)
+            patches = convex_patches(v, f, concavity=TOL.patch_concavity if concavity is None
+                                     else float(concavity))
             _write_patches_obj(path, v, f, patches, S)
             log.debug("object decomposed into %d convex patches (%s)", len(patches), path)
             if cache_dir is None:

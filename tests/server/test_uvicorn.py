@@ -36,12 +36,16 @@ def test_real_server_and_example_client(tmp_path, capsys):
                            headers={HEADER: key})
             assert [t["id"] for t in r.json()["items"]] == ids
         robot = _example()
-        assert robot.main(["--url", srv.url, "--key", key, "--max-grasps", "3"]) == 0
+        assert robot.main(["--url", srv.url, "--key", key, "--max-grasps", "6",
+                           "--include-unverified"]) == 0
         out = capsys.readouterr().out
         lines = [ln.split() for ln in out.splitlines()[1:] if ln.strip()[:1].isdigit()]
-        assert [int(ln[1]) for ln in lines] == ids  # template ids, best first
-        assert [ln[2] for ln in lines] == ["handle", "head"]
-        assert np.isclose(float(lines[0][3]), 0.9)
+        rows = {int(ln[1]): ln for ln in lines if ln[2] == "template"}
+        assert set(rows) == set(ids)  # both templates, verified or with their reason
+        assert [rows[i][3] for i in ids] == ["handle", "head"]
+        assert np.isclose(float(rows[ids[0]][4]), 0.9)
+        verified = [ln[-1] == "yes" for ln in lines]
+        assert verified == sorted(verified, reverse=True)  # verified ones first
         assert robot.main(["--url", srv.url, "--key", "pg_wrong"]) == 1
         assert "401" in capsys.readouterr().err
 
