@@ -190,6 +190,7 @@ class Verifier:
         self.checks = 0
         self._balls: tuple[object, np.ndarray] | None = None
         self._trees: dict[str, object] = {}
+        self._thickness: np.ndarray | None = None
 
     def close(self) -> None:
         """Release the simulation (idempotent)."""
@@ -272,6 +273,20 @@ class Verifier:
             return np.inf
         gcp = T_obj_tcp[:3, :3] @ self.hand.gcp_tcp + T_obj_tcp[:3, 3]
         return float(tree.query(gcp)[0])
+
+    def thickness(self) -> np.ndarray:
+        """(F,) local thickness (m) of the surface for the planner's grasp centre: its own
+        SDF if it has one, else the raw SDF of its faces (:func:`planner.sdf.compute_sdf`;
+        faces no ray measured get the median)."""
+        if self.surface.sdf is not None:
+            return self.surface.sdf
+        if self._thickness is None:
+            from planner.sdf import compute_sdf
+
+            raw = compute_sdf(self.surface.vertices, self.surface.faces, workers=1)
+            ok = np.isfinite(raw) & (raw > 0)
+            self._thickness = np.where(ok, raw, np.median(raw[ok]) if ok.any() else np.nan)
+        return self._thickness
 
     def _face_balls(self):
         """A k-d tree of the face centroids and (F,) radii of the balls about them that
@@ -509,7 +524,7 @@ def plan(verifier: Verifier, part: str, *, n_grasps: int, seed: int,
     mask = s.part_mask(part)
     if not mask.any():
         return []
-    sdf = s.sdf if s.sdf is not None else np.full(len(s.faces), np.nan)
+    sdf = s.sdf if s.sdf is not None else verifier.thickness()
     res = plan_grasps(s.vertices, s.faces, mask, sdf, verifier.hand, n_grasps=n_grasps,
                       seed=seed, part=part, sim=verifier.sim,
                       max_candidates=max_candidates or verifier.params.plan_candidates,
