@@ -19,7 +19,9 @@ object's simulation, verification; no HTTP and no JSON).
 Each request is a different object (``--repeat`` of them per category, after one
 warm-up object), so no cache of a mesh's collision shapes helps. Prints the
 median time of each stage per category and the median answer time over all
-cloud and all mesh requests. The store must hold the categories' templates
+cloud and all mesh requests, with the CPU time of this process (the SDF's forked
+ray-casting child not counted): on a machine shared with other work the CPU time
+is the steadier figure. The store must hold the categories' templates
 (``partgrasp templates build`` or ``partgrasp demo robot``).
 """
 
@@ -45,8 +47,8 @@ def _median(rows: list[dict], keys) -> dict[str, float]:
     return {k: float(np.median([r.get(k, 0.0) for r in rows])) for k in keys}
 
 
-def bench_clouds(store, cats, args, seed) -> list[float]:
-    """Cloud requests: print per category, return every request's total time."""
+def bench_clouds(store, cats, args, seed) -> list[tuple[float, float]]:
+    """Cloud requests: print per category, return every request's wall and CPU time."""
     from planner import feasibility
     from planner.dataset import generate_object
     from planner.robot_sim import PARAMS, RobotScene, RobotSimParams
@@ -55,7 +57,7 @@ def bench_clouds(store, cats, args, seed) -> list[float]:
     up = np.array([0.0, 0.0, 1.0])
     cam = PARAMS if args.full else RobotSimParams(image_size=(224, 168), camera_fov_deg=30.0)
     print(f"{'cloud':<12} {'points':>7} {'perceive':>9} {'match':>7} {'surface':>8} "
-          f"{'verify+arm':>10} {'total':>7}  result of the last")
+          f"{'verify+arm':>10} {'total':>7} {'cpu':>7}  result of the last")
     totals = []
     with feasibility.ArmModel() as arm:
         for cat in cats:
@@ -70,26 +72,27 @@ def bench_clouds(store, cats, args, seed) -> list[float]:
                 pts = cap.points
                 if not args.full and len(pts) > args.points:
                     pts = pts[rng.choice(len(pts), args.points, replace=False)]
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 res = online.transfer_from_cloud(store, pts, category=cat,
                                                  viewpoint=cap.viewpoint, up=up, arm=arm)
                 if k == 0:
                     continue  # warm-up
-                rows.append({**res.seconds, "total": time.perf_counter() - t0})
+                rows.append({**res.seconds, "total": time.perf_counter() - t0,
+                             "cpu": time.process_time() - c0})
                 n_pts = len(pts)
                 what = (f"grasp {res.chosen + 1} ({res.grasp.part}, {res.grasp.source})"
                         if res.chosen >= 0 else f"{res.failure}: {res.message}")
             med = _median(rows, ("perception", "matching", "surface",
-                                 "verification_and_feasibility", "total"))
-            totals += [r["total"] for r in rows]
+                                 "verification_and_feasibility", "total", "cpu"))
+            totals += [(r["total"], r["cpu"]) for r in rows]
             print(f"{cat:<12} {n_pts:>7} {med['perception']:>8.3f}s {med['matching']:>6.3f}s "
                   f"{med['surface']:>7.3f}s {med['verification_and_feasibility']:>9.3f}s "
-                  f"{med['total']:>6.3f}s  {what}")
+                  f"{med['total']:>6.3f}s {med['cpu']:>6.3f}s  {what}")
     return totals
 
 
-def bench_meshes(store, settings, cats, args, seed) -> list[float]:
-    """Mesh requests: print per category, return every request's total time."""
+def bench_meshes(store, settings, cats, args, seed) -> list[tuple[float, float]]:
+    """Mesh requests: print per category, return every request's wall and CPU time."""
     from planner import mesh_io
     from planner.dataset import generate_object
     from server import pipeline, transfer
@@ -98,7 +101,7 @@ def bench_meshes(store, settings, cats, args, seed) -> list[float]:
     limits = mesh_io.ImportLimits(max_faces=settings.max_transfer_faces,
                                   max_file_bytes=settings.max_upload_bytes)
     print(f"{'mesh':<12} {'faces':>7} {'parse':>7} {'segment':>8} {'simulation':>10} "
-          f"{'verify':>7} {'total':>7}  result of the last")
+          f"{'verify':>7} {'total':>7} {'cpu':>7}  result of the last")
     totals = []
     for cat in cats:
         res_k = max(8, int(round(args.faces / 1000 * RESOLUTION_FACES.get(cat, 1.0) * 4)))
@@ -106,7 +109,7 @@ def bench_meshes(store, settings, cats, args, seed) -> list[float]:
         for k in range(args.repeat + 1):
             obj = generate_object(cat, args.index + k, seed, resolution=res_k)
             data = mesh_io.mesh_to_ply_bytes(obj.vertices, obj.faces)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             mesh = mesh_io.load_mesh_bytes(data, "ply", units="m", limits=limits,
                                            name="object")
             t1 = time.perf_counter()
@@ -116,17 +119,19 @@ def bench_meshes(store, settings, cats, args, seed) -> list[float]:
             dt = time.perf_counter() - t0
             if k == 0:
                 continue
-            rows.append({"total": dt, "parse": t1 - t0, **out.answer.seconds})
+            rows.append({"total": dt, "parse": t1 - t0, "cpu": time.process_time() - c0,
+                         **out.answer.seconds})
             faces = len(obj.faces)
             a = out.answer
             g = a.grasps[0] if a.grasps else None
             what = (f"{a.n_verified} verified of {a.checks} checked, first {g.part} "
                     f"({g.source})" if g else f"none of {a.checks} verified")
-        med = _median(rows, ("parse", "segmentation", "simulation", "verification", "total"))
-        totals += [r["total"] for r in rows]
+        med = _median(rows, ("parse", "segmentation", "simulation", "verification", "total",
+                             "cpu"))
+        totals += [(r["total"], r["cpu"]) for r in rows]
         print(f"{cat:<12} {faces:>7} {med['parse']:>6.3f}s {med['segmentation']:>7.3f}s "
-              f"{med['simulation']:>9.3f}s {med['verification']:>6.3f}s {med['total']:>6.3f}s  "
-              f"{what}")
+              f"{med['simulation']:>9.3f}s {med['verification']:>6.3f}s {med['total']:>6.3f}s "
+              f"{med['cpu']:>6.3f}s  {what}")
     return totals
 
 
@@ -158,8 +163,9 @@ def main() -> None:
     mesh = [] if args.only == "cloud" else bench_meshes(store, settings, cats, args, seed)
     for name, t in (("cloud", cloud), ("mesh", mesh)):
         if t:
-            print(f"median answer time, {name} requests: {np.median(t):.3f} s (n = {len(t)}, "
-                  f"max {max(t):.3f} s)")
+            wall, cpu = np.array(t).T
+            print(f"median answer time, {name} requests: {np.median(wall):.3f} s (n = {len(t)}, "
+                  f"max {wall.max():.3f} s); CPU of this process {np.median(cpu):.3f} s")
     load = os.getloadavg()
     print(f"load average at the end {load[0]:.1f}")
     store.close()

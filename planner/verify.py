@@ -627,7 +627,8 @@ def select(verifier: Verifier, candidates: Sequence[Candidate],
             budgets in the verifier's params).
         accept: the arm's check (see :data:`Accept`); verified grasps are offered
             to it in order until it takes one.
-        adapt_templates: failing templates adapted at most.
+        adapt_templates: failing templates adapted at most (with ``accept``, only those
+            the arm reaches as they are, looked at among four times as many).
         plan_grasps_n: grasps planned per part at most.
         seed: planner seed.
     """
@@ -660,11 +661,21 @@ def select(verifier: Verifier, candidates: Sequence[Candidate],
         (take if v.verified else failed.append)(Checked(cand, "template", v))
     adapted = planned = 0
     if chosen[0] < 0 if accept is not None else not verified:
-        # the templates of parts the hand can span first, the best T first
-        order = sorted((c for c in failed if c.source == "template"),
-                       key=lambda c: (bool(parts[c.candidate.part].too_wide),
-                                      -(c.candidate.transferability or 0.0)))
-        for c in order[:adapt_templates]:
+        # Without an arm: the templates of parts the hand can span first, the best T
+        # first. With one: the best T first among those the arm reaches as they are
+        # (moved a little to hold the object, they most likely still are).
+        failed_t = [c for c in failed if c.source == "template"]
+        order = sorted(failed_t, key=lambda c: (accept is None and
+                                                bool(parts[c.candidate.part].too_wide),
+                                                -(c.candidate.transferability or 0.0)))
+        reach = 0
+        for c in order:
+            if adapted >= adapt_templates or reach >= 4 * adapt_templates:
+                break
+            if accept is not None:
+                reach += 1
+                if not accept(c.candidate.T_obj_tcp)[0]:
+                    continue
             g = parts[c.candidate.part]
             a = adapt(verifier, c.candidate.T_obj_tcp, c.candidate.part, point=g.origin,
                       axis=g.axis, first=c.verdict)
