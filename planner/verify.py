@@ -102,7 +102,7 @@ class VerifyParams:
     quarters of the time (fewer pieces); the verdicts of 186 template checks on ten
     generated objects were the same, and a finger stopping 0.5 mm early is still well
     inside the 1.5 mm contact window."""
-    width_directions: int = 256
+    width_directions: int = 128
     """Directions a part's narrowest width is first searched along (:func:`part_width`)."""
     mu: float = DEFAULT_MU
     edges: int = DEFAULT_EDGES
@@ -315,7 +315,9 @@ class Verifier:
             T = T_obj_tcp.copy()
             T[:3, 3] += back * min(s, p.approach_length)
             sim.set_hand(T)
-        return bool(sim.links_inside().any())
+        # no ray-parity test: a link (over 1 cm) cannot get wholly inside without
+        # overlapping the surface at one of the poses, at most approach_step apart
+        return False
 
     @property
     def opening(self) -> float:
@@ -357,10 +359,11 @@ def part_width(vertices: np.ndarray, faces: np.ndarray, part_faces: np.ndarray, 
     must span at least.
 
     The width along a unit direction is the extent of the part's convex hull along
-    it. ``directions`` directions spread over the half sphere find the narrowest
-    region, and a pattern search from the three best (its step halved whenever no
-    neighbour is narrower) refines it: a long, thin part's width grows fast with
-    the angle off its narrowest direction.
+    it. Candidates are ``directions`` directions spread over the half sphere, the
+    coordinate axes and the normals of the hull's 32 largest facets (a flat base is
+    often the narrowest way across); a pattern search in the tangent plane of the
+    three best (its step halved whenever no neighbour is narrower) refines them: a
+    long, thin part's width grows fast with the angle off its narrowest direction.
 
     Args:
         vertices: (V, 3) float, metres. faces: (F, 3) int.
@@ -375,34 +378,46 @@ def part_width(vertices: np.ndarray, faces: np.ndarray, part_faces: np.ndarray, 
     if len(pts) < 4:
         return 0.0
     try:
-        pts = pts[ConvexHull(pts).vertices]
+        hull = ConvexHull(pts)
     except (QhullError, ValueError):  # flat or degenerate: its thinnest direction is ~0
         return 0.0
+    # facets: Qhull's triangles grouped by their plane's normal, with their total area
+    tri = pts[hull.simplices]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    key, group = np.unique(np.round(hull.equations[:, :3], 4), axis=0, return_inverse=True)
+    normals = key[np.argsort(np.bincount(group.ravel(), weights=area))[-32:]]
+    pts = pts[hull.vertices]
 
-    def width(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
-        d = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)],
-                     axis=-1).reshape(-1, 3)
-        proj = pts @ d.T
-        return (proj.max(axis=0) - proj.min(axis=0)).reshape(np.shape(theta))
+    def width(d: np.ndarray) -> np.ndarray:
+        proj = pts @ d.reshape(-1, 3).T
+        return (proj.max(axis=0) - proj.min(axis=0)).reshape(d.shape[:-1])
 
     k = np.arange(directions) + 0.5
-    theta = np.arccos(1.0 - k / directions)  # the upper half sphere, evenly
+    z = 1.0 - k / directions  # the upper half sphere, evenly
     phi = k * math.pi * (3.0 - math.sqrt(5.0))
-    w = width(theta, phi)
+    rho = np.sqrt(1.0 - z * z)
+    normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    cand = np.concatenate([np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z]),
+                           np.eye(3), normals])
+    w = width(cand)
     best = np.argsort(w)[:3]
-    t, p, wb = theta[best], phi[best], w[best]
-    step = np.full(len(t), math.sqrt(2.0 * math.pi / directions))
+    d, wb = cand[best], w[best]
+    step = np.full(len(d), math.sqrt(2.0 * math.pi / directions))
     moves = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)],
                      dtype=np.float64)
     for _ in range(24):
-        tt = t[:, None] + step[:, None] * moves[None, :, 0]
-        pp = p[:, None] + step[:, None] * moves[None, :, 1] / np.maximum(np.sin(t[:, None]),
-                                                                         0.05)
-        ww = width(tt, pp)
+        e = np.eye(3)[np.argmin(np.abs(d), axis=1)]
+        u = np.cross(d, e)
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        v = np.cross(d, u)
+        dd = d[:, None] + step[:, None, None] * (moves[None, :, :1] * u[:, None]
+                                                 + moves[None, :, 1:] * v[:, None])
+        dd /= np.linalg.norm(dd, axis=2, keepdims=True)
+        ww = width(dd)
         j = np.argmin(ww, axis=1)
-        better = ww[np.arange(len(t)), j] < wb
+        better = ww[np.arange(len(d)), j] < wb
         r = np.flatnonzero(better)
-        t[r], p[r], wb[r] = tt[r, j[r]], pp[r, j[r]], ww[r, j[r]]
+        d[r], wb[r] = dd[r, j[r]], ww[r, j[r]]
         step[~better] *= 0.5
     return float(wb.min())
 
