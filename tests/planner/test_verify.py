@@ -99,6 +99,17 @@ def test_panda_opens_8_cm_and_part_widths_are_the_narrowest_extent(wide):
     assert too_wide(0.06, v.opening, "panda") == ""
 
 
+def test_the_width_of_a_turned_box_is_its_shortest_edge():
+    import trimesh
+
+    for seed in range(4):
+        box = trimesh.creation.box((0.02, 0.05, 0.2))
+        box.apply_transform(trimesh.transformations.random_rotation_matrix(
+            np.random.default_rng(seed).random(3)))
+        w = part_width(box.vertices, box.faces, np.ones(len(box.faces), dtype=bool))
+        assert w == pytest.approx(0.02, abs=1e-4)
+
+
 def test_a_grasp_across_a_mug_wider_than_the_hand_collides_and_is_not_first(wide):
     s, v = wide
     body = v.check(pose([1, 0, 0], [0, 0, 1], [0.0, 0.0, 0.045]), "body")  # from -x, across y
