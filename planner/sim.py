@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import tempfile
 from dataclasses import dataclass
 from functools import cached_property
@@ -100,19 +101,40 @@ TOL = SimTolerances()
 
 
 def pose_to_pb(T: np.ndarray) -> tuple[list[float], list[float]]:
-    """(4, 4) pose -> pybullet ``(position, quaternion xyzw)``."""
-    from scipy.spatial.transform import Rotation
+    """(4, 4) pose -> pybullet ``(position, quaternion xyzw)``.
 
+    Shepperd's method in scalar arithmetic: a pose is converted at every hand move,
+    where scipy's ``Rotation`` costs a third of a millisecond a call.
+    """
     T = np.asarray(T, dtype=np.float64)
-    return T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+    (a, b, c), (d, e, f), (g, h, i) = T[:3, :3].tolist()
+    tr = a + e + i
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [(h - f) / s, (c - g) / s, (d - b) / s, 0.25 * s]
+    elif a > e and a > i:
+        s = 2.0 * math.sqrt(1.0 + a - e - i)
+        q = [0.25 * s, (b + d) / s, (c + g) / s, (h - f) / s]
+    elif e > i:
+        s = 2.0 * math.sqrt(1.0 + e - a - i)
+        q = [(b + d) / s, 0.25 * s, (f + h) / s, (c - g) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + i - a - e)
+        q = [(c + g) / s, (f + h) / s, 0.25 * s, (d - b) / s]
+    n = math.sqrt(sum(x * x for x in q))
+    return T[:3, 3].tolist(), [x / n for x in q]
 
 
 def pose_from_pb(position, quaternion_xyzw) -> np.ndarray:
-    """pybullet ``(position, quaternion xyzw)`` -> (4, 4) float64 pose."""
-    from scipy.spatial.transform import Rotation
-
+    """pybullet ``(position, quaternion xyzw)`` -> (4, 4) float64 pose (the quaternion
+    normalised)."""
+    x, y, z, w = (float(v) for v in quaternion_xyzw)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(np.asarray(quaternion_xyzw, dtype=np.float64)).as_matrix()
+    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
     T[:3, 3] = position
     return T
 
@@ -187,6 +209,11 @@ def convex_patches(vertices: np.ndarray, faces: np.ndarray, *,
     patch (a convex patch is the outer boundary of its own hull). Single faces
     are always accepted. Deterministic.
 
+    The recursion runs one tree level at a time, every node of a level in one
+    batch of array operations (a novel object's decomposition is on the online
+    answer's critical path); patches come out in the order of a depth-first
+    recursion that visits the upper half of a split first.
+
     Args:
         vertices: (V, 3) float, metres.
         faces: (F, 3) int, outward winding.
@@ -204,38 +231,100 @@ def convex_patches(vertices: np.ndarray, faces: np.ndarray, *,
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     normal = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
     offset = np.einsum("ij,ij->i", normal, tri[:, 0])
-    out: list[np.ndarray] = []
-    stack = [np.arange(len(f))]
-    while stack:
-        idx = stack.pop()
-        if len(idx) == 1:
-            out.append(idx)
+    # Node k of the open level owns order[start[k]:start[k] + size[k]]; path[k] is its
+    # sequence of choices from the root (0: lower half of a split, 1: upper half).
+    order = np.arange(len(f))
+    start = np.zeros(1, dtype=np.int64)
+    size = np.array([len(f)], dtype=np.int64)
+    path: list[tuple[int, ...]] = [()]
+    done: list[tuple[tuple[int, ...], np.ndarray]] = []
+    while len(size):
+        accept = size == 1
+        small = (size > 1) & (size <= 2 * max_vertices)  # a patch of V vertices has ~2V faces
+        if small.any():
+            accept |= _convex_nodes(v, f, normal, offset, order, start, size, small,
+                                    max_vertices, concavity)
+        done += [(path[k], order[start[k]:start[k] + size[k]]) for k in np.flatnonzero(accept)]
+        ids = np.flatnonzero(~accept)
+        if not len(ids):
+            break
+        node = np.repeat(np.arange(len(size)), size)
+        keep = ~accept[node]
+        sub, node = order[keep], node[keep]
+        c = centre[sub]
+        lo = np.full((len(size), 3), np.inf)
+        hi = np.full((len(size), 3), -np.inf)
+        np.minimum.at(lo, node, c)
+        np.maximum.at(hi, node, c)
+        key = c[np.arange(len(sub)), np.argmax(hi - lo, axis=1)[node]]
+        order = sub[np.lexsort((key, node))]  # stable: ties keep their order
+        sz = size[ids]
+        half = sz // 2
+        first = np.concatenate([[0], np.cumsum(sz)[:-1]])
+        start = np.stack([first, first + half], axis=1).ravel()
+        size = np.stack([half, sz - half], axis=1).ravel()
+        path = [p for k in ids for p in (path[k] + (0,), path[k] + (1,))]
+    done.sort(key=lambda d: d[0], reverse=True)
+    return [idx for _, idx in done]
+
+
+def _convex_nodes(v: np.ndarray, f: np.ndarray, normal: np.ndarray, offset: np.ndarray,
+                  order: np.ndarray, start: np.ndarray, size: np.ndarray, candidate: np.ndarray,
+                  max_vertices: int, concavity: float, chunk: int = 256) -> np.ndarray:
+    """(K,) bool: which candidate nodes of :func:`convex_patches` are patches.
+
+    A node passes with at most ``max_vertices`` distinct vertices none of which
+    lies more than ``concavity`` above any of its faces' planes. Nodes are
+    tested ``chunk`` at a time on tables padded by repeating a node's first
+    vertex and face (repeats do not change a maximum).
+    """
+    out = np.zeros(len(size), dtype=bool)
+    ids = np.flatnonzero(candidate)
+    nv = len(v)
+    for c0 in range(0, len(ids), chunk):
+        blk = ids[c0:c0 + chunk]
+        sz = size[blk]
+        fidx = np.concatenate([order[start[k]:start[k] + size[k]] for k in blk])
+        node = np.repeat(np.arange(len(blk)), sz)
+        ukey = np.unique((node[:, None] * nv + f[fidx]).ravel())  # (node, vertex) pairs
+        nvert = np.bincount(ukey // nv, minlength=len(blk))
+        sel = np.flatnonzero(nvert <= max_vertices)
+        if not len(sel):
             continue
-        if len(idx) <= 2 * max_vertices:  # a patch of V vertices has about 2V faces
-            vi = np.unique(f[idx])
-            if len(vi) <= max_vertices and (v[vi] @ normal[idx].T - offset[idx]).max() <= concavity:
-                out.append(idx)
-                continue
-        c = centre[idx]
-        key = c[:, int(np.argmax(c.max(axis=0) - c.min(axis=0)))]
-        order = np.argsort(key, kind="stable")
-        half = len(idx) // 2
-        stack += [idx[order[half:]], idx[order[:half]]]
-    out.reverse()
+        vfirst = np.concatenate([[0], np.cumsum(nvert)[:-1]])
+        ffirst = np.concatenate([[0], np.cumsum(sz)[:-1]])
+        vi = np.minimum(np.arange(nvert[sel].max()), nvert[sel, None] - 1) + vfirst[sel, None]
+        fi = fidx[np.minimum(np.arange(sz[sel].max()), sz[sel, None] - 1) + ffirst[sel, None]]
+        height = np.matmul(v[ukey[vi] % nv], normal[fi].transpose(0, 2, 1)) - offset[fi][:, None]
+        out[blk[sel]] = height.max(axis=(1, 2)) <= concavity
     return out
 
 
 def _write_patches_obj(path: Path, vertices: np.ndarray, faces: np.ndarray,
                        patches: list[np.ndarray], scale: float) -> None:
     """Write the patches as one Wavefront object each (pybullet loads every object
-    of a file as one convex hull of a compound), vertices scaled by ``scale``."""
-    chunks, offset = [], 1
-    for k, idx in enumerate(patches):
-        vi, inv = np.unique(faces[idx], return_inverse=True)
+    of a file as one convex hull of a compound), vertices scaled by ``scale``.
+
+    Each object lists its own vertices (sorted by index) and then its faces; the
+    lines of all objects are formatted in two bulk operations.
+    """
+    nv = len(vertices)
+    sizes = np.array([len(p) for p in patches], dtype=np.int64)
+    owner = np.repeat(np.arange(len(patches)), sizes)
+    corner = owner[:, None] * nv + faces[np.concatenate(patches)]  # (F, 3) (patch, vertex)
+    ukey, inv = np.unique(corner, return_inverse=True)
+    nvert = np.bincount(ukey // nv, minlength=len(patches))
+    coords = (vertices[ukey % nv] * scale).ravel().tolist()
+    v_lines = (("v %.9g %.9g %.9g\n" * nvert.sum()) % tuple(coords)).splitlines(keepends=True)
+    corners = (inv.reshape(-1) + 1).tolist()  # 1-based line numbers of the file's vertices
+    f_lines = (("f %d %d %d\n" * sizes.sum()) % tuple(corners)).splitlines(keepends=True)
+    vs = np.concatenate([[0], np.cumsum(nvert)]).tolist()
+    fs = np.concatenate([[0], np.cumsum(sizes)]).tolist()
+    chunks = []
+    for k in range(len(patches)):
         chunks.append(f"o p{k}\n")
-        chunks += [f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in (vertices[vi] * scale).tolist()]
-        chunks += [f"f {a} {b} {c}\n" for a, b, c in (inv.reshape(-1, 3) + offset).tolist()]
-        offset += len(vi)
+        chunks += v_lines[vs[k]:vs[k + 1]]
+        chunks += f_lines[fs[k]:fs[k + 1]]
     # Atomic, and a temporary file of its own: processes that plan parts of the same
     # object at the same time write the same cache entry.
     with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=path.stem, suffix=".tmp",
@@ -245,6 +334,10 @@ def _write_patches_obj(path: Path, vertices: np.ndarray, faces: np.ndarray,
 
 
 _PROCESS_CACHE: list[tempfile.TemporaryDirectory] = []
+
+_HAND_GEOMETRY: dict[tuple, tuple[list, list, np.ndarray]] = {}
+"""Per hand URDF (path, modification time, world scale): its links' contact samples,
+geometry vertices and distance margins (:meth:`GraspSim._sample_links`)."""
 
 
 def _process_cache_dir() -> Path:
@@ -261,12 +354,14 @@ def _trim_process_cache(folder: Path) -> None:
         old.unlink(missing_ok=True)
 
 
-def mesh_key(vertices: np.ndarray, faces: np.ndarray) -> str:
-    """Content hash of a mesh and of the patch settings (the cache file name)."""
+def mesh_key(vertices: np.ndarray, faces: np.ndarray, concavity: float | None = None) -> str:
+    """Content hash of a mesh and of the patch settings (the cache file name);
+    ``concavity`` None is ``TOL.patch_concavity``."""
+    conc = TOL.patch_concavity if concavity is None else float(concavity)
     h = hashlib.sha1()
     h.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
-    h.update(repr((TOL.world_scale, TOL.patch_vertices, TOL.patch_concavity)).encode())
+    h.update(repr((TOL.world_scale, TOL.patch_vertices, conc)).encode())
     return h.hexdigest()
 
 
@@ -285,6 +380,9 @@ class GraspSim:
             None uses a temporary folder of this process (created on first use,
             removed at exit, holding the ``TOL.process_cache_files`` newest files),
             so that re-creating a simulation of the same mesh skips the decomposition.
+        patch_concavity: the patches' allowed concavity in metres (default
+            ``TOL.patch_concavity``): a larger one gives fewer pieces, built faster,
+            and fingers that stop up to that much early in concave regions.
 
     Attributes:
         hand: the :class:`HandDescriptor`.
@@ -298,7 +396,8 @@ class GraspSim:
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, hand: HandDescriptor, *,
-                 object_shape: str = "patches", cache_dir: str | Path | None = None) -> None:
+                 object_shape: str = "patches", cache_dir: str | Path | None = None,
+                 patch_concavity: float | None = None) -> None:
         import pybullet as pb
         import trimesh
 
@@ -316,7 +415,7 @@ class GraspSim:
         try:
             # Mesh files are read once and never again: no cache (it would grow per sim).
             pb.setPhysicsEngineParameter(enableFileCaching=0, physicsClientId=self._cid)
-            col = self._object_shape(v, f, object_shape, cache_dir)
+            col = self._object_shape(v, f, object_shape, cache_dir, patch_concavity)
             self.object_id = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col,
                                                 physicsClientId=self._cid)
             self.pieces = len(pb.getCollisionShapeData(self.object_id, -1,
@@ -341,7 +440,7 @@ class GraspSim:
 
     # -- setup -----------------------------------------------------------------
     def _object_shape(self, v: np.ndarray, f: np.ndarray, kind: str,
-                      cache_dir: str | Path | None) -> int:
+                      cache_dir: str | Path | None, concavity: float | None) -> int:
         """pybullet collision shape id of the object (scaled to pybullet units)."""
         pb, cid, S = self._pb, self._cid, self._scale
         if kind == "trimesh":
@@ -350,9 +449,10 @@ class GraspSim:
                 flags=pb.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=cid)
         folder = _process_cache_dir() if cache_dir is None else Path(cache_dir)
         folder.mkdir(parents=True, exist_ok=True)
-        path = folder / f"patches-{mesh_key(v, f)}.obj"
+        path = folder / f"patches-{mesh_key(v, f, concavity)}.obj"
         if not path.exists():
-            patches = convex_patches(v, f)
+            patches = convex_patches(v, f, concavity=TOL.patch_concavity if concavity is None
+                                     else float(concavity))
             _write_patches_obj(path, v, f, patches, S)
             log.debug("object decomposed into %d convex patches (%s)", len(patches), path)
             if cache_dir is None:
@@ -388,23 +488,30 @@ class GraspSim:
             self._T_link_com.append(self._pose_from_pb(dyn[3], dyn[4]))
         self._T_base_com = self._T_link_com[0]
 
-        # Contact samples and geometry vertices per link, in the URDF link frame.
+        # Contact samples and geometry vertices per link, in the URDF link frame: the same
+        # for every simulation of the hand, so sampled once per process.
+        key = (str(self.hand.urdf), Path(self.hand.urdf).stat().st_mtime_ns, S)
+        if key not in _HAND_GEOMETRY:
+            _HAND_GEOMETRY[key] = self._sample_links(n)
+        self._samples, self._vertices, self._margin = _HAND_GEOMETRY[key]
+
+    def _sample_links(self, n: int) -> tuple[list, list, np.ndarray]:
+        """Per link (base first): ``(samples (points, outward normals), geometry vertices)``
+        in the URDF link frame, and the pybullet margin to correct its distances by."""
+        pb, cid, hid, S = self._pb, self._cid, self.hand_id, self._scale
         rng = np.random.default_rng(0)  # fixed: the samples are part of the hand model
-        self._samples: list[tuple[np.ndarray, np.ndarray]] = []
-        self._vertices: list[np.ndarray] = []
-        self._margin = np.zeros(n + 1)
+        samples: list[tuple[np.ndarray, np.ndarray]] = []
+        vertices: list[np.ndarray] = []
+        margin = np.zeros(n + 1)
         for link in range(-1, n):
             shapes = pb.getCollisionShapeData(hid, link, physicsClientId=cid)
             if shapes and all(s[2] == pb.GEOM_MESH for s in shapes):
-                self._margin[link + 1] = TOL.urdf_mesh_margin / S
-            meshes = []
-            for s in shapes:
-                m = _shape_mesh(s, self._T_link_com[link + 1] @ self._pose_from_pb(s[5], s[6]),
-                                1.0 / S)
-                meshes.append(m)
+                margin[link + 1] = TOL.urdf_mesh_margin / S
+            meshes = [_shape_mesh(s, self._T_link_com[link + 1] @ self._pose_from_pb(s[5], s[6]),
+                                  1.0 / S) for s in shapes]
             if not meshes:
-                self._samples.append((np.zeros((0, 3)), np.zeros((0, 3))))
-                self._vertices.append(np.zeros((0, 3)))
+                samples.append((np.zeros((0, 3)), np.zeros((0, 3))))
+                vertices.append(np.zeros((0, 3)))
                 continue
             pts, nrm = [], []
             for m in meshes:
@@ -412,8 +519,11 @@ class GraspSim:
                 p, fi = m.sample(count, return_index=True, seed=rng)
                 pts.append(p)
                 nrm.append(m.face_normals[fi])
-            self._samples.append((np.concatenate(pts), np.concatenate(nrm)))
-            self._vertices.append(np.concatenate([m.vertices for m in meshes]))
+            samples.append((np.concatenate(pts), np.concatenate(nrm)))
+            vertices.append(np.concatenate([m.vertices for m in meshes]))
+        for a in [margin, *vertices, *(x for pair in samples for x in pair)]:
+            a.flags.writeable = False  # shared by every simulation of the hand
+        return samples, vertices, margin
 
     # -- lifecycle -------------------------------------------------------------
     def close(self) -> None:
