@@ -79,8 +79,10 @@ def test_kill_9_of_a_runner_leaves_no_worker(hammers):
 
 
 def test_a_finished_runner_is_no_zombie(hammers):
-    job_id = jobs.create_job(hammers, "weights_fit", {"category": "hammer",
-                                                      "grasps_per_instance": 1})
+    # a small build that finishes, on stored weights (fitting them needs 20 grasps)
+    with open_store(hammers) as store:
+        store.set_weights([-1.0, 1.0, 1.0], fit_quality=0.5, n_samples=10)
+    job_id = jobs.create_job(hammers, "templates_build", {"category": "hammer", "per_part": 1})
     proc = jobs.spawn(hammers, job_id, workers=0)
     _until(lambda: jobs.job_status(hammers, job_id)["status"] == "done", "the job finished")
     _until(lambda: proc.returncode is not None, "the runner was reaped")
