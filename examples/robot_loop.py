@@ -7,8 +7,10 @@ project's code). For each trial a novel object (data-set seed outside the
 training set) is put on the table, the camera's noisy cloud is uploaded as a
 binary PLY to ``POST /api/v1/transfer/upload`` (``kind=cloud``), and the arm
 executes the grasp the server chose (its pre-grasp and grasp arm joints come
-with the answer): pre-grasp, approach, close, lift 15 cm, and the robot checks
-the object is still held 2 s later::
+with the answer) by the protocol of ``planner.dynamics``: the open hand at the
+grasp is checked against the true object (a collision if it reaches more than
+1 mm in), then pre-grasp, approach, close, lift 10 cm, shake and hold, and the
+object is held if the grasped point stayed within 2 cm of the hand::
 
     partgrasp templates build --category hammer     # once, if the store has none
     partgrasp keys create --role robot              # prints a key once
@@ -71,7 +73,8 @@ def ask_for_grasp(url: str, key: str, *, category: str, cloud: bytes, viewpoint,
 def run_trial(url: str, key: str, category: str, index: int, *, seed: int = NOVEL_SEED,
               task: str | None = None) -> tuple[str, str]:
     """One pick of novel object ``index``: ``(outcome, message)``; outcome is
-    ``success``, ``slipped`` or the server's failure (perception, matching, ...)."""
+    ``success``, ``slipped``, ``collision`` or the server's failure (perception,
+    matching, ...)."""
     from planner.dataset import generate_object
     from planner.feasibility import ArmModel, Feasibility
     from planner.geometry import matrix_from_pose
@@ -94,9 +97,12 @@ def run_trial(url: str, key: str, category: str, index: int, *, seed: int = NOVE
         out = robot.execute(plan, arm)
     what = (f"{g['part']} grasp {g['rank']} (template {g['template_id']}, "
             f"T {g['transferability']:.2f})")
+    if out.outcome == "collision":
+        return "collision", (f"{what}: the open hand reaches {1000 * out.penetration:.1f} mm "
+                             "into the object")
     if out.held:
         return "success", f"{what}: held {100 * out.lift:.1f} cm up"
-    return "slipped", f"{what}: object {100 * out.lift:.1f} cm above its rest pose"
+    return "slipped", f"{what}: slipped {100 * out.slip:.1f} cm in the hand"
 
 
 def main() -> int:

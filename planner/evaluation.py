@@ -23,8 +23,10 @@ what each fold sees:
    correlation between T and observed success.
 
 Beyond the paper, ``EvalSettings.physics`` executes every collision-free
-transfer in pybullet's dynamics (:func:`physics_check`: close with force, lift,
-shake) so that its success rate can be set beside the force-closure one.
+transfer in pybullet's dynamics by the protocol of :mod:`planner.dynamics`
+(the hand alone: close with force, lift, shake, held if the grasped point stays
+with the hand), so that its success rate can be set beside the force-closure
+one, with a confusion count of the two verdicts (:func:`summarise`).
 
 The units take and return plain arrays / JSON-able dicts so that jobs can run
 them in worker processes and checkpoint their results.
@@ -35,10 +37,11 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from planner.dynamics import DYNAMICS, DynamicsSettings, GraspTrial, hand_trial
 from planner.hands import HandDescriptor, get_hand
 from planner.templates import OptimiserSettings, TransferEvaluator, optimise_candidate
 from planner.transfer import (
@@ -70,7 +73,10 @@ class EvalSettings:
     optimiser: OptimiserSettings = field(default_factory=lambda: OptimiserSettings(maxeval=16))
     """Subplex settings used in the folds."""
     physics: bool = False
-    """Also execute every collision-free transfer in pybullet's dynamics (:func:`physics_check`)."""
+    """Also execute every collision-free transfer in pybullet's dynamics
+    (:func:`dynamics_trial`)."""
+    dynamics: DynamicsSettings = DYNAMICS
+    """The dynamics protocol's settings (:mod:`planner.dynamics`)."""
 
     def to_json_dict(self) -> dict:
         return {"grasps_per_instance": self.grasps_per_instance,
@@ -79,7 +85,8 @@ class EvalSettings:
                 "optimiser": {"bound": self.optimiser.bound,
                               "initial_step": self.optimiser.initial_step,
                               "maxeval": self.optimiser.maxeval, "xtol": self.optimiser.xtol},
-                "physics": self.physics}
+                "physics": self.physics,
+                **({"dynamics": asdict(self.dynamics)} if self.physics else {})}
 
 
 def n_top(n: int, fraction: float) -> int:
@@ -96,7 +103,9 @@ def pool_unit(instances: Sequence[PartInstance], source: int, hand: HandDescript
     """Plan the pool grasps on ``instances[source]`` and transfer them to the others.
 
     Returns a JSON-able dict: ``source``, ``T`` (G, 4, 4) lists, ``epsilon`` (G,)
-    planned epsilon and ``outcomes`` (:meth:`TransferOutcomes.to_json_dict`, (G, m)).
+    planned epsilon and ``outcomes`` (:meth:`TransferOutcomes.to_json_dict`, (G, m));
+    with ``settings.physics`` also ``physics`` (G, m) held and ``physics_outcome``
+    (G, m) the dynamics outcome (``""`` where not run: not attempted or a collision).
     """
     from planner.grasp_planner import plan_grasps
 
@@ -112,10 +121,18 @@ def pool_unit(instances: Sequence[PartInstance], source: int, hand: HandDescript
     unit = {"source": int(source), "T": T.tolist(),
             "epsilon": [float(g.epsilon) for g in res.grasps], "outcomes": out.to_json_dict()}
     if settings.physics:
-        held = np.zeros(out.attempted.shape, dtype=bool)
-        for g, k in zip(*np.nonzero(out.attempted & ~out.collision), strict=True):
-            held[g, k] = physics_check(instances[k], hand, T[g])
-        unit["physics"] = held.tolist()
+        outcome = np.full(out.attempted.shape, "", dtype=object)
+        own = sims is None
+        cache = SimCache() if own else sims
+        try:
+            for g, k in zip(*np.nonzero(out.attempted & ~out.collision), strict=True):
+                outcome[g, k] = dynamics_trial(instances[k], hand, T[g], sims=cache,
+                                               settings=settings.dynamics).outcome
+        finally:
+            if own:
+                cache.close()
+        unit["physics"] = (outcome == "held").tolist()
+        unit["physics_outcome"] = outcome.tolist()
     return unit
 
 
@@ -182,6 +199,9 @@ class Fold:
         T: (n,) float64 their T (computed without ``o``).
         success: (n,) bool their transfer to ``o`` succeeded.
         physics: (n,) bool held on ``o`` in the dynamics check (None if not run).
+        collision: (n,) bool their transfer to ``o`` collided (None if not known).
+        force_closure: (n,) bool their transfer to ``o`` was force closure (None if
+            not known).
     """
 
     left_out: int
@@ -189,6 +209,8 @@ class Fold:
     T: np.ndarray
     success: np.ndarray
     physics: np.ndarray | None = None
+    collision: np.ndarray | None = None
+    force_closure: np.ndarray | None = None
 
 
 def folds(pool: Pool, m: int, w: np.ndarray) -> list[Fold]:
@@ -203,8 +225,10 @@ def folds(pool: Pool, m: int, w: np.ndarray) -> list[Fold]:
                              pool.outcomes.force_closure[g], pool.outcomes.epsilon[g]), mask)
         T = transferability(meas.q, w) if len(g) else np.zeros(0)
         order = np.lexsort((g, -T))  # T descending, then pool index
-        phys = None if pool.physics is None else pool.physics[g[order], o]
-        out.append(Fold(o, g[order], T[order], pool.outcomes.success[g[order], o], phys))
+        rows = g[order]
+        phys = None if pool.physics is None else pool.physics[rows, o]
+        out.append(Fold(o, rows, T[order], pool.outcomes.success[rows, o], phys,
+                        pool.outcomes.collision[rows, o], pool.outcomes.force_closure[rows, o]))
     return out
 
 
@@ -253,8 +277,9 @@ def optimise_part_unit(instances: Sequence[PartInstance], hand: HandDescriptor |
             meas = ev.measures(r.T_part_tcp, [o])
             succ.append(bool(meas.sc[0] > 0.5))
             if settings.physics:
-                phys.append(bool(meas.q0[0] < 0.5)
-                            and physics_check(instances[o], hand, r.T_part_tcp))
+                phys.append(bool(meas.q0[0] < 0.5) and dynamics_trial(
+                    instances[o], hand, r.T_part_tcp, sims=ev.sims,
+                    settings=settings.dynamics).held)
             t0.append(r.value_initial)
             t1.append(r.value)
             off.append((r.T_part_tcp[:3, 3] - pool_T[g][:3, 3]).tolist())
@@ -270,152 +295,22 @@ def optimise_part_unit(instances: Sequence[PartInstance], hand: HandDescriptor |
     return res
 
 
-# -- physics check (beyond the paper) -------------------------------------------------------
+# -- dynamics (beyond the paper) -----------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class PhysicsSettings:
-    """Dynamics check of a grasp: close with force, lift, shake (SI units).
-
-    The object is a free body whose collision shape is the compound of two
-    convex hulls, the part's and the rest of the object's (pybullet collides
-    only convex shapes of dynamic bodies); density gives its mass. The hand is
-    its URDF held by a fixed constraint that is moved to lift and shake.
-    """
-
-    timestep: float = 1.0 / 240.0
-    close_time: float = 0.6
-    finger_force: float = 40.0
-    """Largest force (N, or N m for revolute joints) of each finger motor."""
-    finger_speed: float = 0.2
-    friction: float = 1.0
-    density: float = 700.0
-    mass_range: tuple[float, float] = (0.05, 1.0)
-    lift: float = 0.10
-    lift_time: float = 1.0
-    shake_amplitude: float = 0.02
-    shake_frequency: float = 2.0
-    shake_time: float = 1.0
-    hold_time: float = 0.3
-    max_slip: float = 0.03
-    """Largest displacement of the object in the hand frame for a held grasp."""
-
-
-PHYSICS = PhysicsSettings()
-
-
-def _piece_vertices(inst: PartInstance) -> list[np.ndarray]:
-    mask = np.zeros(len(inst.faces), dtype=bool)
-    mask[inst.part_faces] = True
-    out = []
-    for sel in (mask, ~mask):
-        v = inst.vertices[np.unique(inst.faces[sel])] if sel.any() else np.zeros((0, 3))
-        if len(v) >= 4 and np.linalg.matrix_rank(v - v.mean(axis=0), tol=1e-6) == 3:
-            out.append(v)
-    return out
-
-
-def physics_check(inst: PartInstance, hand: HandDescriptor | str, T_part_tcp: np.ndarray, *,
-                  settings: PhysicsSettings = PHYSICS) -> bool:
-    """Execute one grasp in pybullet's dynamics: close with force, lift, shake, hold.
-
-    Gravity is off while the hand closes (the object floats, as in the
-    kinematic transfer), then on (-z of the object frame, the category's up
-    axis) while the hand lifts by ``settings.lift`` and shakes along x and y.
+def dynamics_trial(inst: PartInstance, hand: HandDescriptor, T_part_tcp: np.ndarray, *,
+                   sims: SimCache, settings: DynamicsSettings = DYNAMICS) -> GraspTrial:
+    """Execute one transfer with the hand alone by the protocol of :mod:`planner.dynamics`.
 
     Args:
-        inst: the instance (its object frame is the world frame).
+        inst: the instance (its object frame is the world frame, ``+z`` up).
         hand: the hand.
         T_part_tcp: (4, 4) grasp pose in the part frame.
-
-    Returns:
-        Whether the object is still in the hand (moved less than
-        ``settings.max_slip`` relative to it since closing) at the end.
+        sims: collision simulations to reuse for the open-hand check.
     """
-    import pybullet as pb
-
-    from planner.sim import invert, pose_from_pb, pose_to_pb
-
-    hand = get_hand(hand) if isinstance(hand, str) else hand
-    st = settings
-    cid = pb.connect(pb.DIRECT)
-    try:
-        pb.setTimeStep(st.timestep, physicsClientId=cid)
-        pieces = _piece_vertices(inst)
-        if not pieces:
-            return False
-        import trimesh
-        from scipy.spatial import ConvexHull
-
-        centre = np.concatenate(pieces).mean(axis=0)
-        cols = [pb.createCollisionShape(pb.GEOM_MESH, vertices=(v - centre).tolist(),
-                                        physicsClientId=cid) for v in pieces]
-        hull_vol = np.array([ConvexHull(v).volume for v in pieces])
-        volume = abs(trimesh.Trimesh(inst.vertices, inst.faces, process=False).volume)
-        mass = float(np.clip(st.density * volume, *st.mass_range))
-        masses = mass * hull_vol / hull_vol.sum()
-        rest = len(cols) - 1  # the second hull hangs on a fixed joint
-        obj = pb.createMultiBody(
-            baseMass=float(masses[0]), baseCollisionShapeIndex=cols[0],
-            basePosition=centre.tolist(), linkMasses=masses[1:].tolist(),
-            linkCollisionShapeIndices=cols[1:], linkVisualShapeIndices=[-1] * rest,
-            linkPositions=[[0, 0, 0]] * rest, linkOrientations=[[0, 0, 0, 1]] * rest,
-            linkInertialFramePositions=[[0, 0, 0]] * rest,
-            linkInertialFrameOrientations=[[0, 0, 0, 1]] * rest,
-            linkParentIndices=[0] * rest, linkJointTypes=[pb.JOINT_FIXED] * rest,
-            linkJointAxis=[[0, 0, 1]] * rest, physicsClientId=cid)
-        for link in range(-1, rest):
-            pb.changeDynamics(obj, link, lateralFriction=st.friction, physicsClientId=cid)
-        hid = pb.loadURDF(str(hand.urdf), useFixedBase=False, physicsClientId=cid)
-        n = pb.getNumJoints(hid, physicsClientId=cid)
-        index = {pb.getJointInfo(hid, i, physicsClientId=cid)[1].decode(): i for i in range(n)}
-        joints = [index[name] for name in hand.joint_names]
-        for link in range(-1, n):
-            pb.changeDynamics(hid, link, lateralFriction=st.friction, physicsClientId=cid)
-        dyn = pb.getDynamicsInfo(hid, -1, physicsClientId=cid)
-        T_base_com = pose_from_pb(dyn[3], dyn[4])
-        T_obj_tcp = inst.T_obj_part @ np.asarray(T_part_tcp, dtype=np.float64)
-        T_com = T_obj_tcp @ invert(hand.T_hand_tcp) @ T_base_com
-        pos, quat = pose_to_pb(T_com)
-        pb.resetBasePositionAndOrientation(hid, pos, quat, physicsClientId=cid)
-        for j, q in zip(joints, hand.apply_mimic(hand.preshape), strict=True):
-            pb.resetJointState(hid, j, float(q), physicsClientId=cid)
-        con = pb.createConstraint(hid, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
-                                  childFrameOrientation=quat, physicsClientId=cid)
-        target = hand.apply_mimic(hand.finger_joint_values(hand.finger_limits()))
-        pb.setJointMotorControlArray(hid, joints, pb.POSITION_CONTROL,
-                                     targetPositions=target.tolist(),
-                                     forces=[st.finger_force] * len(joints),
-                                     physicsClientId=cid)
-        for j in joints:
-            pb.changeDynamics(hid, j, maxJointVelocity=st.finger_speed * 10,
-                              physicsClientId=cid)
-
-        def obj_in_hand() -> np.ndarray:
-            p_o, _ = pb.getBasePositionAndOrientation(obj, physicsClientId=cid)
-            p_h, q_h = pb.getBasePositionAndOrientation(hid, physicsClientId=cid)
-            return invert(pose_from_pb(p_h, q_h)) @ np.array([*p_o, 1.0])
-
-        for _ in range(int(st.close_time / st.timestep)):
-            pb.stepSimulation(physicsClientId=cid)
-        start = obj_in_hand()
-        pb.setGravity(0, 0, -9.81, physicsClientId=cid)
-        p0 = np.asarray(pos)
-        steps_lift = int(st.lift_time / st.timestep)
-        steps_shake = int(st.shake_time / st.timestep)
-        steps_hold = int(st.hold_time / st.timestep)
-        for k in range(steps_lift + steps_shake + steps_hold):
-            p = p0.copy()
-            p[2] += st.lift * min(1.0, (k + 1) / steps_lift)
-            if steps_lift <= k < steps_lift + steps_shake:
-                phase = 2 * np.pi * st.shake_frequency * (k - steps_lift) * st.timestep
-                axis = 0 if k < steps_lift + steps_shake // 2 else 1
-                p[axis] += st.shake_amplitude * np.sin(phase)
-            pb.changeConstraint(con, p.tolist(), quat, maxForce=2000.0, physicsClientId=cid)
-            pb.stepSimulation(physicsClientId=cid)
-        return bool(np.linalg.norm(obj_in_hand()[:3] - start[:3]) < st.max_slip)
-    finally:
-        pb.disconnect(cid)
+    T_obj_tcp = inst.T_obj_part @ np.asarray(T_part_tcp, dtype=np.float64)
+    return hand_trial(inst.vertices, inst.faces, hand, T_obj_tcp, settings=settings,
+                      sim=sims.get(inst, hand))
 
 
 # -- 3. summary ---------------------------------------------------------------------------
@@ -450,6 +345,25 @@ def _curve(fs: Sequence[Fold], percentages: Sequence[int]) -> list[float | None]
     return out
 
 
+def _confusion(fs: Sequence[Fold]) -> dict:
+    """How force closure and the dynamics judged the same transfers.
+
+    Over the collision-free transfers of the folds (each pool grasp's transfer
+    to a left-out object counts once): the four counts of (force closure or
+    not) x (held or not), their agreement rate, and the collisions not executed.
+    """
+    free = np.concatenate([~f.collision for f in fs])
+    fc = np.concatenate([f.force_closure for f in fs])[free]
+    held = np.concatenate([f.physics for f in fs])[free]
+    n = int(free.sum())
+    return {"force_closure_held": int((fc & held).sum()),
+            "force_closure_dropped": int((fc & ~held).sum()),
+            "no_force_closure_held": int((~fc & held).sum()),
+            "no_force_closure_dropped": int((~fc & ~held).sum()),
+            "agreement": float((fc == held).mean()) if n else None,
+            "executed": n, "collisions": int((~free).sum())}
+
+
 def _group(parts: Sequence[PartEvaluation], settings: EvalSettings) -> dict:
     fs = [f for p in parts for f in p.folds if len(f.success)]
     if not fs:
@@ -470,6 +384,8 @@ def _group(parts: Sequence[PartEvaluation], settings: EvalSettings) -> dict:
         physics["physics_top5_optimised"] = float(np.mean(po)) if po else None
         agree = np.concatenate([f.physics == f.success for f in fs])
         physics["physics_agreement"] = float(agree.mean())
+        if all(f.collision is not None and f.force_closure is not None for f in fs):
+            physics["physics_confusion"] = _confusion(fs)
     return {
         "folds": len(fs),
         "templates_per_fold": float(np.mean([len(f.success) for f in fs])),

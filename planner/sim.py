@@ -270,6 +270,30 @@ def mesh_key(vertices: np.ndarray, faces: np.ndarray) -> str:
     return h.hexdigest()
 
 
+def patch_file(vertices: np.ndarray, faces: np.ndarray, *,
+               cache_dir: str | Path | None = None) -> Path:
+    """The OBJ file of a mesh's convex surface patches (:func:`convex_patches`), written
+    on first use: one object per patch, in pybullet units (``TOL.world_scale`` per metre).
+
+    Args:
+        vertices: (V, 3) float, metres. faces: (F, 3) int.
+        cache_dir: folder of the file, named by :func:`mesh_key`; None uses this
+            process's temporary cache (see :class:`GraspSim`).
+    """
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    folder = _process_cache_dir() if cache_dir is None else Path(cache_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"patches-{mesh_key(v, f)}.obj"
+    if not path.exists():
+        patches = convex_patches(v, f)
+        _write_patches_obj(path, v, f, patches, TOL.world_scale)
+        log.debug("object decomposed into %d convex patches (%s)", len(patches), path)
+        if cache_dir is None:
+            _trim_process_cache(folder)
+    return path
+
+
 class GraspSim:
     """A pybullet DIRECT client with one static object and one hand.
 
@@ -348,15 +372,7 @@ class GraspSim:
             return pb.createCollisionShape(
                 pb.GEOM_MESH, vertices=(v * S).tolist(), indices=f.ravel().tolist(),
                 flags=pb.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=cid)
-        folder = _process_cache_dir() if cache_dir is None else Path(cache_dir)
-        folder.mkdir(parents=True, exist_ok=True)
-        path = folder / f"patches-{mesh_key(v, f)}.obj"
-        if not path.exists():
-            patches = convex_patches(v, f)
-            _write_patches_obj(path, v, f, patches, S)
-            log.debug("object decomposed into %d convex patches (%s)", len(patches), path)
-            if cache_dir is None:
-                _trim_process_cache(folder)
+        path = patch_file(v, f, cache_dir=cache_dir)
         return pb.createCollisionShape(pb.GEOM_MESH, fileName=str(path), physicsClientId=cid)
 
     def _pose_from_pb(self, position, quaternion_xyzw) -> np.ndarray:
@@ -654,6 +670,27 @@ class GraspSim:
         out = np.zeros(len(centres), dtype=bool)
         out[ok] = self.inside(centres[ok])
         return out
+
+    def penetration(self) -> float:
+        """How deep (metres, 0 if not at all) the hand as placed reaches into the true mesh.
+
+        The deepest of the hand's surface samples and geometry vertices that lie
+        inside the object (ray parity), measured to the nearest point of the mesh.
+        Unlike :meth:`closest`, which sees the convex patches, this is the solid
+        itself, so a link wholly inside it counts with its full depth.
+        """
+        poses = self.link_poses()
+        pts = []
+        for k in range(len(self.link_names)):
+            T = poses[k]
+            local = np.concatenate([self._samples[k][0], self._vertices[k]])
+            pts.append(local @ T[:3, :3].T + T[:3, 3])
+        p = np.concatenate(pts)
+        inside = p[self.inside(p)]
+        if len(inside) == 0:
+            return 0.0
+        _, dist, _ = self.mesh.nearest.on_surface(inside)
+        return float(dist.max())
 
     def surface_contacts(self, links: list[int], window: float, max_per_link: int) -> Contacts:
         """Contact patches of the given links with the object.

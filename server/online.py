@@ -334,8 +334,10 @@ def transfer_from_cloud(store: Store, points: np.ndarray, normals: np.ndarray | 
 # -- the simulated robot ------------------------------------------------------------------
 
 TRIAL_OUTCOMES = ("success", "perception", "matching", "no_templates", "no_feasible_grasp",
-                  "slipped")
-"""How a simulated trial ends: success, or the stage that failed."""
+                  "slipped", "collision")
+"""How a simulated trial ends: success (held, :mod:`planner.dynamics`), or the stage that
+failed: one of :data:`FAILURES`, ``collision`` (the open hand at the chosen grasp reaches
+into the true object) or ``slipped`` (not held)."""
 
 NOVEL_SEED_BASE = 1_000_003
 """Data-set seeds of novel objects start here (skipping any seed the store holds)."""
@@ -345,9 +347,11 @@ NOVEL_SEED_BASE = 1_000_003
 class TrialResult:
     """One simulated pick: the novel object, the outcome and what was chosen.
 
-    ``outcome`` is one of :data:`TRIAL_OUTCOMES`; ``lift`` the object's height
-    above its rest pose at the end (m); ``frame_error`` the distance (m) between
-    the chosen part's estimated frame origin and the true one.
+    ``outcome`` is one of :data:`TRIAL_OUTCOMES`; ``lift`` how far the object's
+    centre of mass rose after the fingers closed (m); ``frame_error`` the distance (m) between the
+    chosen part's estimated frame origin and the true one; ``execution`` the
+    :class:`planner.dynamics.GraspTrial` of the chosen grasp (None if none was
+    executed).
     """
 
     category: str
@@ -362,6 +366,7 @@ class TrialResult:
     frame_error: float | None = None
     seconds: dict[str, float] = field(default_factory=dict)
     online: OnlineResult | None = None
+    execution: object = None
 
 
 def novel_seed(store: Store) -> int:
@@ -408,8 +413,9 @@ def run_trial(store: Store, category: str, index: int, *, dataset_seed: int,
               task: str | None = None, hand: str = "panda", parts: list[str] | None = None,
               sim_params=None, on_result=None) -> TrialResult:
     """One simulated pick of novel object ``index`` of ``category`` (data-set seed
-    ``dataset_seed``): drop it on the table, capture the depth cloud, transfer,
-    execute the chosen grasp, lift 15 cm and check it is held 2 s later.
+    ``dataset_seed``): drop it on the table, capture the depth cloud, transfer, and
+    execute the chosen grasp by the protocol of :mod:`planner.dynamics` (a collision
+    check of the open hand with the true mesh, then close, lift, shake, hold).
 
     ``on_result(scene, capture, online)`` is called before execution (the viewer).
     """
@@ -442,12 +448,16 @@ def run_trial(store: Store, category: str, index: int, *, dataset_seed: int,
         plan = feasibility.Feasibility(True, "", g.q_grasp, g.q_pregrasp, g.T_robot_tcp, 0.0)
         out = scene.execute(plan, arm)
         sec["execute"] = time.perf_counter() - t2
-    outcome = "success" if out.held else "slipped"
-    msg = (f"held {100 * out.lift:.1f} cm up" if out.held else
-           f"not held: object {100 * out.lift:.1f} cm above rest, {out.contacts} finger contacts")
+    outcome = {"held": "success", "collision": "collision", "slipped": "slipped"}[out.outcome]
+    if out.outcome == "collision":
+        msg = f"the open hand reaches {1000 * out.penetration:.1f} mm into the object"
+    else:
+        msg = (f"{'held' if out.held else 'not held'}: slipped {100 * out.slip:.1f} cm, turned "
+               f"{np.degrees(out.rotation):.0f} deg, {100 * out.lift:.1f} cm up, "
+               f"{out.contacts} finger contacts")
     return TrialResult(**base, outcome=outcome, message=msg, part=g.part,
                        template_id=g.template_id, rank=g.rank, lift=out.lift, frame_error=err,
-                       seconds=sec)
+                       seconds=sec, execution=out)
 
 
 def _frame_error(obj, T_world_obj: np.ndarray, T_robot_part: np.ndarray, part: str) -> float:

@@ -504,10 +504,10 @@ class Evaluate(_PoolKind):
 
     Params: ``category`` (a name or "all"), ``hand``, ``seed``, ``labels``,
     ``grasps_per_instance`` (2), ``top_fraction`` (0.05), ``opt_instances`` (6),
-    ``maxeval`` (16), ``bound`` (0.01 m), ``physics`` (False: also run the
-    dynamics check of :func:`planner.evaluation.physics_check`). Weights: the latest stored set (the
-    category's for one category, the global one for "all"); without one they
-    are fitted on the pool and stored with their data.
+    ``maxeval`` (16), ``bound`` (0.01 m), ``physics`` (False: also execute the
+    transfers in the dynamics, :func:`planner.evaluation.dynamics_trial`). Weights:
+    the latest stored set (the category's for one category, the global one for
+    "all"); without one they are fitted on the pool and stored with their data.
     """
 
     phases = ("pool", "weights", "optimise")

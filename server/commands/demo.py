@@ -83,16 +83,18 @@ def cmd_demo_robot(args: argparse.Namespace) -> int:
                       + (f" (part {r.part}, rank {r.rank}{err})" if r.part else ""))
     summary = online.summarize_trials(results)
     print(f"{'category':<13} {'trials':>6} {'success':>8} {'rate':>6} {'percept.':>8} "
-          f"{'matching':>8} {'no tmpl':>7} {'no feas.':>8} {'slipped':>7}")
+          f"{'matching':>8} {'no tmpl':>7} {'no feas.':>8} {'slipped':>7} {'collision':>9}")
     for cat, row in summary.items():
         print(f"{cat:<13} {row['trials']:>6} {row['success']:>8} {row['success_rate']:>6.0%} "
               f"{row['perception']:>8} {row['matching']:>8} {row['no_templates']:>7} "
-              f"{row['no_feasible_grasp']:>8} {row['slipped']:>7}")
+              f"{row['no_feasible_grasp']:>8} {row['slipped']:>7} {row['collision']:>9}")
     if args.json:
         write_json(args.json, {"seed": seed, "summary": summary, "trials": [
             {"category": r.category, "index": r.index, "outcome": r.outcome,
              "message": r.message, "part": r.part, "rank": r.rank, "lift": r.lift,
-             "frame_error": r.frame_error, "seconds": r.seconds} for r in results]})
+             "frame_error": r.frame_error, "seconds": r.seconds,
+             "template_id": r.template_id,
+             **_execution_fields(r.execution)} for r in results]})
     if viewer is not None:
         print("serving the last trial; Ctrl-C to stop")
         try:
@@ -101,6 +103,15 @@ def cmd_demo_robot(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             pass
     return 0
+
+
+def _execution_fields(execution) -> dict:
+    """``penetration`` (m), ``slip`` (m), ``rotation`` (rad) and ``contacts`` of an
+    executed grasp (:class:`planner.dynamics.GraspTrial`); None when none was executed."""
+    if execution is None:
+        return dict.fromkeys(("penetration", "slip", "rotation", "contacts"))
+    d = execution.to_json_dict()
+    return {k: d[k] for k in ("penetration", "slip", "rotation", "contacts")}
 
 
 def add_parsers(sub: Subparsers) -> None:
@@ -128,9 +139,11 @@ def add_parsers(sub: Subparsers) -> None:
             "data-set seed no stored object has) is dropped on a table, a depth camera gives a "
             "noisy partial cloud, perception and part matching find its parts, the templates "
             "of the wanted parts are checked in order of T for Panda IK and collisions, and the "
-            "arm executes the first feasible one: pre-grasp, approach, close, 15 cm lift. A "
-            "trial succeeds if the object is still held 2 s after the lift. Builds the "
-            "category's templates first if the store has none."
+            "arm executes the first feasible one by the protocol of planner.dynamics: the open "
+            "hand at the grasp is checked against the true object mesh (deeper than 1 mm: "
+            "collision), then pre-grasp, approach, close, a 10 cm lift, a shake and a hold. "
+            "A trial succeeds if the grasped point stayed within 2 cm of the hand. Builds "
+            "the category's templates first if the store has none."
         ),
     )
     c.add_argument("--category", action="append", required=True, metavar="CATEGORY",

@@ -76,6 +76,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                   f"{_pct(p['physics_top5']):>6} {_pct(p['physics_top5_optimised']):>6} "
                   f"agree {_pct(p['physics_agreement']).strip()}")
     o = s["overall"]
+    if "physics_confusion" in o:
+        print("force closure vs dynamics over the collision-free transfers:")
+        print(f"{'category':<13} {'part':<13} {'fc+held':>7} {'fc+drop':>7} {'nofc+held':>9} "
+              f"{'nofc+drop':>9} {'agree %':>7}")
+        for p in [*s["parts"], {"category": "all", "part": "", **o}]:
+            c = p.get("physics_confusion")
+            if c is not None:
+                print(f"{p['category']:<13} {p['part']:<13} {c['force_closure_held']:>7} "
+                      f"{c['force_closure_dropped']:>7} {c['no_force_closure_held']:>9} "
+                      f"{c['no_force_closure_dropped']:>9} {_pct(c['agreement']):>7}")
     curve = "  ".join(f"{p}%:{_pct(v).strip()}" for p, v in zip(s["percentages"], o["curve"],
                                                                   strict=False))
     print(f"top-p% curve (all): {curve}")
@@ -138,8 +148,10 @@ def add_parsers(sub: Subparsers) -> None:
                    help="grasps planned on every instance (default 2)")
     p.add_argument("--physics", action="store_true",
                    help="also execute every collision-free transfer in pybullet's dynamics "
-                        "(close with force, lift, shake) and report that success rate beside "
-                        "the force-closure one (slow: about 1 s per transfer)")
+                        "(the protocol of planner.dynamics: close with force, lift, shake; "
+                        "held if the grasped point stays within 2 cm of the hand) and report "
+                        "that success rate beside the force-closure one, with a confusion "
+                        "count of the two (slow: about 1 s per transfer)")
     add_job_options(p)
 
     wsub = group(sub, "weights", help="the transferability weights of eq. (3)")

@@ -92,18 +92,49 @@ def _box_grasp():
     return inst, T
 
 
-def test_physics_check_holds_a_pinched_bar_and_drops_it_with_weak_fingers_or_no_contact():
-    from dataclasses import replace
+def test_physics_confusion_counts_force_closure_against_the_dynamics():
+    pool, m = _pool()
+    held = np.array([[1, 1, 0, 1], [0, 0, 0, 0], [1, 0, 0, 1], [1, 0, 0, 0]], dtype=bool)
+    pool = Pool(pool.T, pool.source, pool.outcomes, held)
+    s = summarise([PartEvaluation("hammer", "handle", m, folds(pool, m, W), [[True]] * 4,
+                                  [[True]] * 4)])
+    # collision-free transfers: grasp 0 on 1, 2, 3; grasp 2 on 0, 2, 3; grasp 3 on 0, 1, 3
+    assert s["parts"][0]["physics_confusion"] == {
+        "force_closure_held": 4, "force_closure_dropped": 2, "no_force_closure_held": 1,
+        "no_force_closure_dropped": 2, "agreement": pytest.approx(6 / 9), "executed": 9,
+        "collisions": 3}
+    assert s["overall"]["physics_confusion"] == s["parts"][0]["physics_confusion"]
 
-    from planner.evaluation import PHYSICS, physics_check
-    from planner.transfer import transfer_outcomes
 
-    inst, T = _box_grasp()
-    out = transfer_outcomes(T, [inst], "panda")
-    assert out.success[0, 0]  # the kinematic transfer: collision-free force closure
-    assert physics_check(inst, "panda", T)
-    # 2 fingers x 0.3 N x mu 1 cannot carry the 0.126 kg bar (1.24 N).
-    assert not physics_check(inst, "panda", T, settings=replace(PHYSICS, finger_force=0.3))
-    far = T.copy()
-    far[:3, 3] = [0.3, 0.0, 0.0]
-    assert not physics_check(inst, "panda", far)
+def test_evaluate_physics_executes_each_collision_free_transfer_by_the_dynamics_protocol(
+        monkeypatch):
+    import trimesh
+
+    from planner import evaluation
+    from planner.evaluation import pool_unit
+    from planner.transfer import make_instance
+
+    insts = []
+    for k, w in enumerate((0.028, 0.03, 0.032)):
+        m = trimesh.creation.box(extents=[w, w, 0.20])
+        m.apply_translation([0, 0, 0.10])
+        insts.append(make_instance(f"bar{k}", m.vertices, m.faces, np.arange(len(m.faces)),
+                                   np.full(len(m.faces), w)))
+    real, calls = evaluation.hand_trial, []
+
+    def spy(*args, **kwargs):
+        calls.append(real(*args, **kwargs))
+        return calls[-1]
+
+    monkeypatch.setattr(evaluation, "hand_trial", spy)
+    unit = pool_unit(insts, 0, "panda", seed=0,
+                     settings=EvalSettings(grasps_per_instance=2, physics=True))
+    out = TransferOutcomes.from_json_dict(unit["outcomes"])
+    ran = out.attempted & ~out.collision
+    outcome = np.array(unit["physics_outcome"], dtype=object)
+    assert ran.sum() == len(calls) > 0
+    np.testing.assert_array_equal(outcome != "", ran)
+    assert sorted(outcome[ran]) == sorted(c.outcome for c in calls)
+    np.testing.assert_array_equal(unit["physics"], outcome == "held")
+    # a stable grasp of a 3 cm bar transfers to its 2.8 and 3.2 cm siblings and holds them
+    assert (outcome[ran & out.force_closure] == "held").any()

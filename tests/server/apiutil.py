@@ -72,3 +72,17 @@ def box_ply(size=(0.04, 0.04, 0.3)) -> bytes:
     m = trimesh.creation.box(extents=size)
     m.apply_translation([0.0, 0.0, size[2] / 2])
     return mesh_to_ply_bytes(np.asarray(m.vertices), np.asarray(m.faces))
+
+
+def cloud_request(cloud: np.ndarray, viewpoint: np.ndarray, *, object_step: int = 1,
+                  table_step: int = 10, task: str = "use") -> dict:
+    """A hammer cloud transfer request as a robot would send it under a small body limit:
+    every ``object_step``-th point above the table, every ``table_step``-th on it, at
+    0.1 mm resolution, with the sensor's viewpoint and ``+z`` up."""
+    above = cloud[:, 2] > 0.004
+    rows = np.round(np.concatenate([cloud[above][::object_step], cloud[~above][::table_step]]),
+                    4)
+    return {"category": "hammer", "hand": "panda", "task": task,
+            "object": {"kind": "cloud", "points": rows.tolist(),
+                       "viewpoint": dict(zip("xyz", np.asarray(viewpoint).tolist(), strict=True)),
+                       "up": {"x": 0, "y": 0, "z": 1}}}

@@ -8,7 +8,7 @@ from planner.dataset import generate_dataset, generate_object
 from planner.grasp_planner import part_frame
 from server import online, pipeline
 from tests.planner.test_matching import EYE, NOVEL_SEED, render_cloud, rest_pose
-from tests.server.apiutil import template_row
+from tests.server.apiutil import cloud_request, template_row
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -111,9 +111,15 @@ def test_novel_seed_avoids_the_training_seed(store):
 
 
 def test_one_simulated_pick_of_a_novel_hammer_succeeds(store):
+    from planner.dynamics import DYNAMICS, GraspTrial
+
     r = online.run_trial(store, "hammer", 2, dataset_seed=online.novel_seed(store), task="use")
     assert r.outcome == "success", r.message
-    assert r.lift > 0.10 and r.frame_error < 0.03
+    # executed and judged by the dynamics protocol: clear of the true mesh, held, lifted
+    assert isinstance(r.execution, GraspTrial) and r.execution.outcome == "held"
+    assert r.execution.penetration <= DYNAMICS.max_penetration
+    assert r.execution.slip <= DYNAMICS.max_slip
+    assert r.lift > 0.08 and r.frame_error < 0.03
     s = online.summarize_trials([r])
     assert s["hammer"]["trials"] == 1 and s["hammer"]["success_rate"] == 1.0
 
@@ -132,14 +138,8 @@ def test_rest_transfer_accepts_a_cloud_as_rows_and_as_a_ply_upload(api, hammer_s
 
     _fill(api.store, n=3)
     cloud = hammer_scene[2]
-    # as a robot would send it under the test's 200 kB body limit: half the object's
-    # points, some of the table, 0.1 mm resolution
-    obj = cloud[:, 2] > 0.004
-    rows = np.round(np.concatenate([cloud[obj][::2], cloud[~obj][::30]]), 4)
-    body = {"category": "hammer", "hand": "panda", "task": "use",
-            "object": {"kind": "cloud", "points": rows.tolist(),
-                       "viewpoint": dict(zip("xyz", EYE.tolist(), strict=True)),
-                       "up": {"x": 0, "y": 0, "z": 1}}}
+    # under the test's 200 kB body limit: half the object's points, some of the table
+    body = cloud_request(cloud, EYE, object_step=2, table_step=30)
     r = api.post("/api/v1/transfer", json=body)
     assert r.status_code == 200, r.text
     out = r.json()
