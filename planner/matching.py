@@ -406,15 +406,17 @@ def _hypotheses(points: np.ndarray, plane: Plane, params: MatchingParams) -> lis
         zs = loc[:, 2]
         z_lo, z_hi = np.percentile(zs, [0.5, 99.5])
         lat = float(np.median(loc[:, 1]))
-        # axis height: per slice, the top minus half the slice's width (round sections)
-        b = ((zs - z_lo) / params.slice).astype(np.int64)
+        # axis height: per slice, the top minus half the slice's width (round sections);
+        # the points beyond the percentiles are outliers (and would give negative slices)
+        sl = loc[(zs >= z_lo) & (zs <= z_hi)]
+        b = np.floor((sl[:, 2] - z_lo) / params.slice).astype(np.int64)
         nb = int(b.max()) + 1
         top = np.full(nb, -np.inf)
-        np.maximum.at(top, b, loc[:, 0])
+        np.maximum.at(top, b, sl[:, 0])
         lo_l = np.full(nb, np.inf)
         hi_l = np.full(nb, -np.inf)
-        np.minimum.at(lo_l, b, loc[:, 1])
-        np.maximum.at(hi_l, b, loc[:, 1])
+        np.minimum.at(lo_l, b, sl[:, 1])
+        np.maximum.at(hi_l, b, sl[:, 1])
         ok = np.bincount(b, minlength=nb) >= 5
         # a section resting on the plane has its centre at half its top's height; one
         # lifted off it (a handle propped up by a head) is better given by its width

@@ -2,8 +2,9 @@
 
 Pipeline (paper, section III-B and IV-B; the paper uses PCL's LCCP):
 
-1. :func:`clean_cloud` drops non-finite points and voxel-downsamples, so the
-   cost of everything after it is bounded whatever the sensor delivers.
+1. :func:`clean_cloud` drops non-finite (and absurdly far) points and
+   voxel-downsamples, so the cost of everything after it is bounded whatever
+   the sensor delivers.
 2. :func:`fit_plane` finds the support surface by RANSAC (batched hypotheses,
    least-squares refinement); points on or below it are removed.
 3. :func:`euclidean_clusters` splits the rest into objects: connected
@@ -48,6 +49,10 @@ class PerceptionParams:
     """Clouds larger than this are refused (a clear error, not minutes of work)."""
     voxel: float = 0.003
     """Voxel edge of the downsampling grid applied to every cloud."""
+    max_coordinate: float = 1000.0
+    """Points with a coordinate larger than this (metres, in magnitude) are dropped like
+    non-finite ones: no depth sensor returns them, and beyond it the voxel grid's
+    cells, packed into one int64, would overflow."""
     plane_threshold: float = 0.006
     """Largest distance of a point from the support plane to count as on it."""
     plane_iterations: int = 200
@@ -94,11 +99,16 @@ class PerceptionParams:
 PARAMS = PerceptionParams()
 
 
+CLOUD_ERRORS = ("empty", "too_many_points", "no_support", "no_object")
+"""The reasons a :class:`CloudError` gives."""
+
+
 class CloudError(ValueError):
     """The cloud cannot be perceived; ``reason`` says why in one word.
 
-    Reasons: ``empty`` (no finite points), ``too_many_points``, ``no_support``
-    (no plane holds enough of the cloud), ``no_object`` (nothing above the plane).
+    Reasons (:data:`CLOUD_ERRORS`): ``empty`` (no finite points within
+    ``max_coordinate``), ``too_many_points``, ``no_support`` (no plane holds
+    enough of the cloud), ``no_object`` (nothing above the plane).
     """
 
     def __init__(self, reason: str, message: str) -> None:
@@ -203,7 +213,8 @@ def voxel_index(points: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray
 
 def clean_cloud(points: np.ndarray, normals: np.ndarray | None = None, *,
                 params: PerceptionParams = PARAMS) -> tuple[np.ndarray, np.ndarray | None, int]:
-    """Drop non-finite points and voxel-downsample (one point per occupied voxel: the mean).
+    """Drop non-finite points and points beyond ``params.max_coordinate``, and
+    voxel-downsample (one point per occupied voxel: the mean).
 
     Args:
         points: (N, 3) float, metres.
@@ -224,13 +235,14 @@ def clean_cloud(points: np.ndarray, normals: np.ndarray | None = None, *,
     n = None if normals is None else np.asarray(normals, dtype=np.float64)
     if n is not None and n.shape != p.shape:
         raise ValueError(f"normals must have the shape of points {p.shape}, got {n.shape}")
-    ok = np.isfinite(p).all(axis=1)
+    ok = (np.abs(p) <= params.max_coordinate).all(axis=1)  # False for NaN and inf too
     if n is not None:
         ok &= np.isfinite(n).all(axis=1)
     p = p[ok]
     n = None if n is None else n[ok]
     if len(p) == 0:
-        raise CloudError("empty", "the cloud has no finite points")
+        raise CloudError("empty", "the cloud has no finite points within "
+                         f"{params.max_coordinate:g} m of the origin")
     inv, _ = voxel_index(p, params.voxel)
     counts = np.bincount(inv)
     out = np.zeros((len(counts), 3))
@@ -591,9 +603,13 @@ def _fit_box(p: np.ndarray) -> Primitive:
     """Minimum-volume oriented bounding box (trimesh) with edges sorted longest first."""
     import trimesh
 
+    T_box_world, ext = None, None
     try:
-        T_box_world, ext = trimesh.bounds.oriented_bounds(p)
+        with np.errstate(divide="ignore", invalid="ignore"):  # degenerate sets: checked below
+            T_box_world, ext = trimesh.bounds.oriented_bounds(p)
     except Exception:  # noqa: BLE001 - degenerate (planar, collinear) point sets
+        pass
+    if T_box_world is None or not (np.isfinite(T_box_world).all() and np.isfinite(ext).all()):
         T_box_world, ext = np.eye(4), np.ptp(p, axis=0)
         T_box_world[:3, 3] = -(p.min(axis=0) + p.max(axis=0)) / 2
     R = T_box_world[:3, :3].T
