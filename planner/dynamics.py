@@ -10,8 +10,10 @@ the same way and give the same verdict (:data:`OUTCOMES`):
    is simulated (a real hand cannot be there; a physics engine would push the
    object away and might still close on it).
 2. **Close, lift, shake, hold.** The fingers close with ``finger_force``; the
-   hand then follows :func:`hand_offset`: up by ``lift``, shaken along x and
-   then y, held still.
+   hand then follows :func:`hand_offset`: up by ``lift``, shaken across that
+   along two axes in turn, held still. Up is against gravity: the table's up in
+   the robot scene; for the hand alone, back along its approach, so that every
+   transfer is lifted as a pick from above would be, whatever the object's frame.
 3. **Verdict.** :func:`grasp_slip` measures how far the object point that
    was at the grasp centre after closing has moved in the hand frame by the
    end; within ``max_slip`` the object is ``held``, else it ``slipped``. The
@@ -25,13 +27,16 @@ use (:func:`planner.sim.patch_file`): its outside is the true surface to within
 from ``density`` times the mesh's volume, and its centre of mass and inertia
 from the mesh itself (pybullet would take the inertia of a compound's bounding
 box). Friction between fingers and object is ``friction``, the quality
-measure's mu, so that force closure and the dynamics assume the same contact.
+measure's mu, so that force closure and the dynamics assume the same contact;
+fingertips are soft (a contact patch of ``pad_radius`` resists turning about
+its normal), as Bullet's few contact points per pair barely resist it.
 
 :class:`PhysicsWorld` is the one pybullet client wrapper for dynamics: it owns
 its client id, and every query returns named values.
 
-Frames: the world frame of a :class:`PhysicsWorld` is ``+z`` up (gravity along
-``-z``); poses are (4, 4) ``T_to_from`` in metres.
+Frames: poses are (4, 4) ``T_to_from`` in metres. A :class:`PhysicsWorld`'s
+gravity points along ``-z`` unless told otherwise (the robot's table scene);
+the hand alone is lifted against its approach direction (:func:`hand_trial`).
 """
 
 from __future__ import annotations
@@ -67,6 +72,9 @@ class DynamicsSettings:
     mass_range: tuple[float, float] = (0.05, 1.0)
     friction: float = DEFAULT_MU
     """Friction coefficient between fingers and object (the quality measure's mu)."""
+    pad_radius: float = 0.004
+    """Radius (m) of a fingertip's contact patch: a soft finger resists turning about
+    the contact normal up to ``2/3 friction pad_radius`` times its normal force."""
     finger_force: float = 60.0
     """Largest force (N) of a prismatic finger joint's motor (the Panda: 70 N continuous)."""
     finger_torque: float = 2.0
@@ -85,6 +93,11 @@ class DynamicsSettings:
     hold_time: float = 1.0
     max_slip: float = 0.02
     """Largest displacement of the grasped point in the hand frame for a held object."""
+
+    @property
+    def torsional_friction(self) -> float:
+        """Metres: torque about a contact normal per newton of normal force (soft finger)."""
+        return 2.0 / 3.0 * self.friction * self.pad_radius
 
     @property
     def move_time(self) -> float:
@@ -132,9 +145,10 @@ class GraspTrial:
 
 
 def hand_offset(t: float, settings: DynamicsSettings = DYNAMICS) -> np.ndarray:
-    """(3,) displacement (world frame, metres) of the hand from its grasp pose, ``t``
-    seconds after the fingers closed: a smooth lift, a sine shake along x then y,
-    then still. Constant after :attr:`DynamicsSettings.move_time`."""
+    """(3,) displacement (metres) of the hand from its grasp pose, ``t`` seconds after
+    the fingers closed, in a frame whose ``+z`` is up (against gravity): a smooth
+    lift along z, a sine shake along x then y, then still. Constant after
+    :attr:`DynamicsSettings.move_time`."""
     st = settings
     out = np.zeros(3)
     s = float(np.clip(t / st.lift_time, 0.0, 1.0))
@@ -295,9 +309,10 @@ class PhysicsWorld:
 
     # -- bodies -------------------------------------------------------------------------
 
-    def set_gravity(self, on: bool) -> None:
-        g = -self.settings.gravity if on else 0.0
-        self._pb.setGravity(0, 0, g, physicsClientId=self.client)
+    def set_gravity(self, on: bool, down=(0.0, 0.0, -1.0)) -> None:
+        """Gravity along the unit vector ``down`` (3,), or none."""
+        g = self.settings.gravity * np.asarray(down, dtype=np.float64) if on else np.zeros(3)
+        self._pb.setGravity(*g.tolist(), physicsClientId=self.client)
 
     def add_box(self, half_extents, position, *, friction: float,
                 rgba=(0.6, 0.45, 0.3, 1.0)) -> int:
@@ -379,11 +394,17 @@ class PhysicsWorld:
                                  float(i[8]), float(i[9]), float(i[10]), i[12].decode()))
         return tuple(out)
 
-    def set_contact(self, body: int, links, *, friction: float, anchor: bool = False) -> None:
-        """Lateral friction (and friction anchors) of links (-1 = base), no collision margin."""
+    def set_contact(self, body: int, links, *, friction: float, torsion: float = 0.0,
+                    anchor: bool = False) -> None:
+        """Contact properties of links (-1 = base): lateral friction, torsional friction
+        (metres: torque per newton; pybullet adds the two bodies' products of one's
+        torsion and the other's friction), friction anchors, no collision margin."""
         for link in links:
             self._pb.changeDynamics(body, int(link), lateralFriction=friction,
-                                    frictionAnchor=bool(anchor), collisionMargin=0.0,
+                                    spinningFriction=torsion, frictionAnchor=bool(anchor),
+                                    physicsClientId=self.client)
+            # a call of its own: on a link, pybullet skips the other arguments after it
+            self._pb.changeDynamics(body, int(link), collisionMargin=0.0,
                                     physicsClientId=self.client)
 
     # -- state --------------------------------------------------------------------------
@@ -446,7 +467,8 @@ class PhysicsWorld:
         pb = self._pb
         cid = pb.createConstraint(body, int(joint_a), body, int(joint_b), pb.JOINT_GEAR,
                                   [1, 0, 0], [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
-        pb.changeConstraint(cid, gearRatio=-1, erp=0.1, maxForce=10 * self.settings.finger_force,
+        # a stiff gear: at erp 0.1 a pinched bar left the jaws 9 mm apart, at 0.8 1 mm
+        pb.changeConstraint(cid, gearRatio=-1, erp=0.8, maxForce=10 * self.settings.finger_force,
                             physicsClientId=self.client)
 
     def hold(self, body: int, T_world_base: np.ndarray) -> _Hold:
@@ -509,14 +531,23 @@ class PhysicsWorld:
 # -- the hand alone -----------------------------------------------------------------------
 
 
+def _lift_frame(approach: np.ndarray) -> np.ndarray:
+    """(3, 3) right-handed axes whose ``z`` is ``-approach`` (3,): up for a pick from above."""
+    z = -np.asarray(approach, dtype=np.float64) / np.linalg.norm(approach)
+    x = np.cross([0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
 def hand_trial(vertices: np.ndarray, faces: np.ndarray, hand: HandDescriptor,
                T_obj_tcp: np.ndarray, *, settings: DynamicsSettings = DYNAMICS,
                sim: GraspSim | None = None, cache_dir: str | Path | None = None) -> GraspTrial:
     """Execute one grasp with the hand alone, held by a fixed constraint.
 
     The object floats where it is (gravity off) while the hand closes, as in the
-    kinematic transfer; then gravity pulls along ``-z`` of the object frame
-    (a category's up axis) while the hand follows :func:`hand_offset`.
+    kinematic transfer; then gravity pulls along the hand's approach direction,
+    as for a pick from above, while the hand follows :func:`hand_offset` with
+    ``+z`` against the approach (lifted back the way it came, shaken across it).
 
     Args:
         vertices: (V, 3) float, metres, object frame (the world frame here).
@@ -548,7 +579,8 @@ def hand_trial(vertices: np.ndarray, faces: np.ndarray, hand: HandDescriptor,
         hid = world.load_urdf(hand.urdf, T_start, fixed=False)
         joints = {j.name: j for j in world.joints(hid)}
         driven = [joints[name] for name in hand.joint_names]
-        world.set_contact(hid, range(-1, len(joints)), friction=st.friction, anchor=True)
+        world.set_contact(hid, range(-1, len(joints)), friction=st.friction,
+                          torsion=st.torsional_friction, anchor=True)
         world.reset_joints(hid, [j.index for j in driven], hand.apply_mimic(hand.preshape))
         prismatic = [j.kind == "prismatic" for j in driven]
         if len(hand.fingers) == 2 and len(driven) == 2 and all(prismatic):
@@ -565,16 +597,18 @@ def hand_trial(vertices: np.ndarray, faces: np.ndarray, hand: HandDescriptor,
             return invert_rigid(world.link_pose(hid, -1)) @ world.object_pose(obj)
 
         T_closed = hand_obj()
-        z_closed = world.body_pose(obj.body)[2, 3]  # the centre of mass
-        world.set_gravity(True)
+        com_closed = world.body_pose(obj.body)[:3, 3]
+        # the lift frame: z against the approach, x and y the TCP's (across it)
+        R_lift = _lift_frame(T_obj_tcp[:3, :3] @ hand.approach_tcp)
+        world.set_gravity(True, down=-R_lift[:, 2])
         T_hold = world.link_pose(hid, -1)  # where the constraint put the hand
         steps = int(round(st.move_time / st.timestep))
         for k in range(1, steps + 1):
             T = T_hold.copy()
-            T[:3, 3] += hand_offset(k * st.timestep, st)
+            T[:3, 3] += R_lift @ hand_offset(k * st.timestep, st)
             world.move_hold(hold, T, max_force=2000.0)
             world.step()
         slip, rotation = grasp_slip(T_closed, hand_obj(), hand.T_hand_tcp[:3, 3])
-        lift = float(world.body_pose(obj.body)[2, 3] - z_closed)
+        lift = float((world.body_pose(obj.body)[:3, 3] - com_closed) @ R_lift[:, 2])
         contacts = len(world.contacts(hid, obj.body))
     return GraspTrial(verdict(slip, st), depth, slip, rotation, lift, contacts)

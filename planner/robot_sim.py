@@ -119,7 +119,8 @@ class RobotScene:
         self.finger_joints = [j.index for j in joints if j.kind == "prismatic"]
         self.hand_link = next(j.index for j in joints if j.link == "panda_hand")
         self.max_force = [joints[j].max_force for j in self.arm_joints]
-        self.world.set_contact(self.robot, self.finger_joints, friction=st.friction, anchor=True)
+        self.world.set_contact(self.robot, self.finger_joints, friction=st.friction,
+                               torsion=st.torsional_friction, anchor=True)
         self.world.couple(self.robot, *self.finger_joints)
         self.hand = get_hand("panda")
         self.object: RigidObject | None = None
