@@ -29,7 +29,8 @@ object: the set is reproducible from ``seed``.
 
 Nothing is downloaded at run time. ``python -m bench.novel_objects --out DIR``
 writes ``DIR/<category>/<name>.ply`` and ``<name>.parts.json`` (``face_parts``,
-``part_names``, ``source``, ``params``); ``--png FILE`` draws the set.
+``part_names``, ``source``, ``params``); ``--png FILE`` draws the set (``--from DIR``
+draws a set written before).
 """
 
 from __future__ import annotations
@@ -751,10 +752,7 @@ def render_grid(objects: list[NovelObject], png: Path, cols: int = 9) -> None:
     for i, o in enumerate(objects):
         ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
         m = o.mesh()
-        if len(m.faces) > 6000:  # lighter drawing; the parts survive decimation per face
-            keep = np.random.default_rng(0).choice(len(m.faces), 6000, replace=False)
-        else:
-            keep = np.arange(len(m.faces))
+        keep = np.arange(len(m.faces))
         part_idx = np.array([o.part_names.index(p) for p in o.face_parts[keep]])
         base = np.array([PART_COLOURS[k] for k in part_idx])
         shade = 0.45 + 0.55 * np.clip(m.face_normals[keep] @ light, 0, 1)
@@ -775,6 +773,22 @@ def render_grid(objects: list[NovelObject], png: Path, cols: int = 9) -> None:
     plt.close(fig)
 
 
+def read_set(folder: Path) -> list[NovelObject]:
+    """The objects :func:`write_set` wrote into ``folder``, in its manifest's order."""
+    folder = Path(folder)
+    out = []
+    for row in json.loads((folder / "manifest.json").read_text()):
+        base = folder / row["category"] / row["name"]
+        m = trimesh.load(f"{base}.ply", process=False)
+        meta = json.loads(Path(f"{base}.parts.json").read_text())
+        out.append(NovelObject(name=row["name"], category=row["category"],
+                               vertices=np.asarray(m.vertices, np.float64),
+                               faces=np.asarray(m.faces, np.int64),
+                               face_parts=np.asarray(meta["face_parts"]), source=meta["source"],
+                               params=meta["params"]))
+    return out
+
+
 def main(argv=None) -> int:
     """Build the set; write it with ``--out``, draw it with ``--png``."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -782,8 +796,11 @@ def main(argv=None) -> int:
     ap.add_argument("--png", type=Path, help="draw the set into this PNG")
     ap.add_argument("--category", action="append", choices=list(BUILDERS))
     ap.add_argument("--seed", type=int, default=SEED)
+    ap.add_argument("--from", dest="src", type=Path,
+                    help="read a set written with --out instead of building it")
     args = ap.parse_args(argv)
-    objs = novel_set(args.category, seed=args.seed, progress=True)
+    objs = (read_set(args.src) if args.src else
+            novel_set(args.category, seed=args.seed, progress=True))
     for o in objs:
         share = {p: round(float(np.mean(o.face_parts == p)), 3) for p in o.part_names}
         print(f"{o.name:<40} {len(o.faces):>6} faces  extents "
