@@ -32,8 +32,9 @@ category and part:
   requested part; top-1 success: the independent check passes (no collision
   deeper than 0.5 mm, both fingers touching, force closure with mu 0.5, more
   than half the contacts on the part); a request without a grasp fails;
-- top-5 success: the share of the first five grasps (clouds: the first five
-  marked feasible) that pass, missing grasps counted as failures;
+- top-5 success: the share of the first five grasps (clouds: ``chosen``, then
+  the next ones not marked infeasible) that pass, missing grasps counted as
+  failures;
 - the server's median answer time (its ``Server-Timing`` header);
 - with ``--dynamics``: the share of first grasps that hold in
   ``planner.dynamics`` when that module exists (else the column is left out).
@@ -57,6 +58,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -376,17 +378,23 @@ class Outcome:
 
 
 def first_grasps(answer: dict, mode: str) -> list[dict]:
-    """The grasps a robot would try, in order: all (mesh, primitives) or the feasible (cloud),
-    starting with ``chosen``."""
+    """The grasps a robot would try, in order: all (mesh, primitives), or (cloud) ``chosen``
+    first, then the others in rank order that the server did not find infeasible."""
     grasps = list(answer.get("grasps") or [])
     if mode != "cloud":
         return grasps
     chosen = answer.get("chosen")
-    feasible = [g for g in grasps if g.get("feasible")]
+    feasible = [g for g in grasps if g.get("feasible") is not False]  # None: not checked
     if chosen is not None:
         first = [g for g in grasps if g.get("rank") == chosen]
         feasible = first + [g for g in feasible if g.get("rank") != chosen]
     return feasible
+
+
+def request_rng(seed: int, name: str, part: str, mode: str) -> np.random.Generator:
+    """The random stream of one request: the same pose and noise whatever else is run."""
+    key = [seed, zlib.crc32(name.encode()), zlib.crc32(part.encode()), MODES.index(mode)]
+    return np.random.default_rng(np.random.SeedSequence(key))
 
 
 def run_one(api: Api, hand: grasp_check.PandaHand, obj: novel_objects.NovelObject,
@@ -399,6 +407,7 @@ def run_one(api: Api, hand: grasp_check.PandaHand, obj: novel_objects.NovelObjec
                   server_ms=ms, n_grasps=0, top1=None, top5_pass=0)
     if status != 200:
         out.failure = f"HTTP {status}: {str(answer.get('detail'))[:300]}"
+        out.extra["request"] = body  # to report it with the input that causes it
         return out
     out.failure = answer.get("failure")
     for k in ("verified", "source"):  # optional fields other branches add
@@ -470,7 +479,9 @@ def main(argv=None) -> int:
                     help="comma-separated object kinds to send: mesh,primitives,cloud")
     ap.add_argument("--dynamics", action="store_true",
                     help="also run the first grasp in planner.dynamics if it exists")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the poses, clouds and noise")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="seed of the poses, clouds and noise (each request draws its own "
+                         "stream from it, its object, part and mode)")
     args = ap.parse_args(argv)
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     bad = [m for m in modes if m not in MODES]
@@ -493,7 +504,6 @@ def main(argv=None) -> int:
     objects = novel_objects.novel_set(args.category, progress=True)
     print(f"{len(objects)} novel objects built in {time.perf_counter() - t0:.0f} s")
     hand = grasp_check.PandaHand.load()
-    rng = np.random.default_rng(args.seed)
     rows: list[Outcome] = []
     with tempfile.TemporaryDirectory(prefix="novel-bench-") as tmp:
         store = copy_store(Path(home), Path(tmp) / "home")
@@ -513,17 +523,18 @@ def main(argv=None) -> int:
                 if obj.name not in models:
                     models[obj.name] = grasp_check.ObjectModel.from_arrays(
                         obj.vertices, obj.faces, obj.face_parts)
+                rng = request_rng(args.seed, obj.name, part, mode)
                 rows.append(run_one(api, hand, obj, models[obj.name], part, mode, rng, dynamics))
         finally:
             api.close()
     summary = summarise(rows, dynamics is not None)
     print_table(summary, dynamics is not None)
-    errors = [r for r in rows if r.status >= 500]
     collide = [r for r in rows if r.top1 and r.top1["collision"]]
     print(f"no returned top-1 collides: {'yes' if not collide else 'no'} "
           f"({len(collide)} of {len(rows)} first grasps collide)")
-    for r in errors:
-        print(f"server error on {r.object} {r.part} {r.mode}: {r.failure}")
+    for r in rows:
+        if r.status != 200:
+            print(f"HTTP {r.status} on {r.object} {r.part} {r.mode}: {r.failure}")
     if args.json:
         args.json.write_text(json.dumps({
             "command": " ".join(sys.argv), "summary": summary,

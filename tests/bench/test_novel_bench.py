@@ -81,9 +81,10 @@ def test_a_tool_lies_on_a_side_and_a_mug_stands():
 
 def test_a_cloud_answer_is_taken_from_its_chosen_grasp_on():
     answer = {"grasps": [{"rank": 1, "feasible": False}, {"rank": 2, "feasible": True},
-                         {"rank": 3, "feasible": True}], "chosen": 3}
-    assert [g["rank"] for g in novel.first_grasps(answer, "cloud")] == [3, 2]
-    assert [g["rank"] for g in novel.first_grasps(answer, "mesh")] == [1, 2, 3]
+                         {"rank": 3, "feasible": True}, {"rank": 4, "feasible": None}],
+              "chosen": 3}
+    assert [g["rank"] for g in novel.first_grasps(answer, "cloud")] == [3, 2, 4]
+    assert [g["rank"] for g in novel.first_grasps(answer, "mesh")] == [1, 2, 3, 4]
     assert novel.first_grasps({"grasps": [], "chosen": None}, "cloud") == []
 
 
