@@ -410,8 +410,8 @@ def run_one(api: Api, hand: grasp_check.PandaHand, obj: novel_objects.NovelObjec
         out.extra["request"] = body  # to report it with the input that causes it
         return out
     out.failure = answer.get("failure")
-    for k in ("verified", "source"):  # optional fields other branches add
-        if k in answer:
+    for k in ("message", "unmatched_parts", "too_wide_parts", "verification_surface"):
+        if answer.get(k):
             out.extra[k] = answer[k]
     grasps = first_grasps(answer, mode)
     out.n_grasps = len(grasps)
@@ -479,6 +479,11 @@ def main(argv=None) -> int:
                     help="comma-separated object kinds to send: mesh,primitives,cloud")
     ap.add_argument("--dynamics", action="store_true",
                     help="also run the first grasp in planner.dynamics if it exists")
+    ap.add_argument("--set", choices=("heldout", "dev"), default="heldout",
+                    help="which objects: the held-out set (default; never tune on it) or the "
+                         "development set built the same way from another seed")
+    ap.add_argument("--object", action="append", default=None, metavar="NAME",
+                    help="only the objects whose name contains NAME (repeatable)")
     ap.add_argument("--seed", type=int, default=0,
                     help="seed of the poses, clouds and noise (each request draws its own "
                          "stream from it, its object, part and mode)")
@@ -501,7 +506,10 @@ def main(argv=None) -> int:
             dynamics = None
 
     t0 = time.perf_counter()
-    objects = novel_objects.novel_set(args.category, progress=True)
+    set_seed = novel_objects.SEED if args.set == "heldout" else novel_objects.DEV_SEED
+    objects = novel_objects.novel_set(args.category, seed=set_seed, progress=True)
+    if args.object:
+        objects = [o for o in objects if any(n in o.name for n in args.object)]
     print(f"{len(objects)} novel objects built in {time.perf_counter() - t0:.0f} s")
     hand = grasp_check.PandaHand.load()
     rows: list[Outcome] = []

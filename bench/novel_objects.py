@@ -680,6 +680,10 @@ BUILDERS = {"hammer": (hammer, HAMMER_STYLES), "screwdriver": (screwdriver, SCRE
 """Category -> (builder, its eight styles, one object each)."""
 
 SEED = 20_261_213
+"""Seed of the held-out set: never used to fit, tune or choose anything."""
+DEV_SEED = 1
+"""Seed of a development set built the same way (other parameters of the same styles): what
+may be looked at and tuned on while the held-out set is kept for measuring."""
 """The set's seed; the project's data set uses small seeds from 0."""
 
 
@@ -691,7 +695,8 @@ def implicit_spec(category: str, index: int, seed: int = SEED) -> ImplicitSpec:
     d = _Draw(np.random.default_rng(np.random.SeedSequence([seed, cat_no, index])))
     d.params["style"] = style
     groups, bounds, voxel, carve = builder(style, d)
-    return ImplicitSpec(name=f"novel_{category}_{index:02d}_{style}", category=category,
+    prefix = "novel" if seed == SEED else f"dev{seed}"
+    return ImplicitSpec(name=f"{prefix}_{category}_{index:02d}_{style}", category=category,
                         groups=groups, bounds=bounds, voxel=voxel, carve=carve,
                         params=d.params)
 
