@@ -5,17 +5,20 @@ segmentation's per-face segment ids and the labelled parts. Every edit is
 written to the store at once (so nothing is lost on a browser reload or a
 server restart) and carries the version the tutor read:
 
-- label edits replace the parts of the current segmentation with
-  ``Store.update_parts(..., expected_version=...)``;
+- label edits replace the labels of the object's *current* segmentation with
+  ``Store.update_current_parts(..., expected_version=..., segmentation_id=...)``,
+  the call behind ``PUT /api/v1/objects/{id}/parts``;
 - segmentation edits (merge, brush, an accepted re-run) store a new
-  segmentation of mode ``"tutor_edit"`` with its parts and make it current with
-  ``Store.set_current_segmentation(..., expected_version=...)``, in one
-  transaction that also checks the labels were not changed meanwhile.
+  segmentation of mode ``"tutor_edit"`` with its parts and make it current, in
+  one transaction that first checks with ``Store.require_current`` that the
+  segmentation the tutor sees is still current with the labels' version read.
 
-When another tutor saved the same object in between, the store raises
-``VersionConflict``; the session then changes nothing and returns an
-:class:`EditResult` whose message says so. ``undo`` restores the previous
-snapshot the same way (as a new versioned write).
+Both are the REST API's rule: when the object was re-segmented elsewhere (CLI,
+REST, another tab) or another tutor saved its labels in between, the store
+raises ``VersionConflict``; the session then changes nothing and returns an
+:class:`EditResult` whose message says which of the two happened. ``undo``
+restores the previous snapshot the same way (as a new versioned write under
+the same check).
 
 No viser here: the views call these methods from their handlers, and the
 tests call them directly.
@@ -225,8 +228,18 @@ class LabelSession:
         return loc[np.argmin(np.linalg.norm(loc - o, axis=1))]
 
     # -- writing ---------------------------------------------------------------
-    def _conflict_message(self, err: VersionConflict, what: str) -> str:
-        return (f"Not saved: another tutor saved {self.obj.name} in between ({what} now at "
+    @property
+    def _held(self) -> int | None:
+        """The id of the segmentation this session shows (None: unsegmented)."""
+        return None if self.segmentation is None else self.segmentation.id
+
+    def _conflict_message(self, err: VersionConflict) -> str:
+        if err.current_segmentation_id != self._held:
+            now = ("it has no segmentation now" if err.current_segmentation_id is None
+                   else f"now segmentation {err.current_segmentation_id}")
+            return (f"Not saved: {self.obj.name} was re-segmented since you opened it ({now}, "
+                    f"you see {self._held}); reload. Nothing was changed.")
+        return (f"Not saved: another tutor saved {self.obj.name} in between (labels now at "
                 f"version {err.current_version}). Nothing was overwritten; press Reload to "
                 "see their work and redo your change.")
 
@@ -240,10 +253,13 @@ class LabelSession:
         if self.segmentation is None:
             return EditResult(False, "The object is not segmented yet.")
         try:
-            self.store.update_parts(self.segmentation.id, [p.as_row() for p in parts],
-                                    expected_version=self.segmentation.version)
+            self.store.update_current_parts(self.object_id, [p.as_row() for p in parts],
+                                            expected_version=self.segmentation.version,
+                                            segmentation_id=self.segmentation.id)
         except VersionConflict as err:
-            return EditResult(False, self._conflict_message(err, "labels"), conflict=True)
+            return EditResult(False, self._conflict_message(err), conflict=True)
+        except NotFound as err:  # unsegmented (or deleted) since it was opened
+            return EditResult(False, f"Not saved: {err}; reload.", conflict=True)
         except ValueError as err:
             return EditResult(False, f"Not saved: {err}")
         if push:
@@ -261,18 +277,14 @@ class LabelSession:
             sdf = seg.face_sdf
         try:
             with self.store.transaction():
-                if seg is not None:
-                    stored = self.store.get_segmentation(seg.id)
-                    if stored.version != seg.version:
-                        raise VersionConflict("labels changed", current_version=stored.version)
+                self.store.require_current(self.object_id, self._held,
+                                           expected_version=None if seg is None else seg.version)
                 new_id = self.store.add_segmentation(
                     self.object_id, segment=face_segment, sdf=sdf,
-                    params={**params, "from_segmentation": None if seg is None else seg.id},
-                    mode=mode, parts=[p.as_row() for p in parts], make_current=False)
-                self.store.set_current_segmentation(self.object_id, new_id,
-                                                    expected_version=self.obj.version)
+                    params={**params, "from_segmentation": self._held},
+                    mode=mode, parts=[p.as_row() for p in parts])
         except VersionConflict as err:
-            return EditResult(False, self._conflict_message(err, "object"), conflict=True)
+            return EditResult(False, self._conflict_message(err), conflict=True)
         except ValueError as err:
             return EditResult(False, f"Not saved: {err}")
         self._push(what)
@@ -441,16 +453,20 @@ class LabelSession:
         if self.segmentation is not None and snap.segmentation_id == self.segmentation.id:
             res = self._save_parts(snap.parts, f"undo {snap.what}", push=False)
         else:
+            seg = self.segmentation
             try:
                 with self.store.transaction():
+                    obj = self.store.require_current(
+                        self.object_id, self._held,
+                        expected_version=None if seg is None else seg.version)
                     self.store.set_current_segmentation(
-                        self.object_id, snap.segmentation_id, expected_version=self.obj.version)
+                        self.object_id, snap.segmentation_id, expected_version=obj.version)
                     old = self.store.get_segmentation(snap.segmentation_id)
                     if parts_from_rows(self.store.list_parts(old.id)) != snap.parts:
                         self.store.update_parts(old.id, [p.as_row() for p in snap.parts],
                                                 expected_version=old.version)
             except VersionConflict as err:
-                return EditResult(False, self._conflict_message(err, "object"), conflict=True)
+                return EditResult(False, self._conflict_message(err), conflict=True)
             except NotFound as err:
                 return EditResult(False, f"Cannot undo: {err}")
             self.reload()

@@ -732,11 +732,16 @@ class Store:
         The version check is part of the UPDATE's WHERE clause: if another
         tutor saved since ``expected_version`` was read, ``VersionConflict``
         (with the stored ``current_version``) is raised and nothing changes.
+        The new version is one above every version of the object's
+        segmentations (``expected_version + 1`` for its newest one), so a
+        version stays unique to one segmentation of the object even when an
+        older one is labelled again (the UI's undo).
         """
         with self.transaction():
             now = self._now()
             cur = self._exec(
-                "UPDATE segmentations SET version = version + 1, updated_at = ?"
+                "UPDATE segmentations SET updated_at = ?, version = 1 + (SELECT MAX(s.version)"
+                " FROM segmentations s WHERE s.object_id = segmentations.object_id)"
                 " WHERE id = ? AND version = ?",
                 (now, int(segmentation_id), int(expected_version)),
             )
@@ -751,7 +756,7 @@ class Store:
             self._insert_parts(
                 int(segmentation_id), seg["object_id"], seg["category"], seg["n_segments"], parts
             )
-            return int(expected_version) + 1
+            return self.get_segmentation(segmentation_id).version
 
     def update_current_parts(
         self,
@@ -778,14 +783,43 @@ class Store:
             current = obj.current_segmentation_id
             if current is None:
                 raise NotFound(f"object {obj.id} is not segmented yet")
-            if segmentation_id is not None and int(segmentation_id) != current:
-                seg = self.get_segmentation(current)
-                raise VersionConflict(
-                    f"object {obj.id} was re-segmented: its current segmentation is {current} "
-                    f"(labels version {seg.version}), not {segmentation_id}; reload and re-apply",
-                    current_version=seg.version, current_segmentation_id=current)
+            if segmentation_id is not None:
+                self.require_current(obj.id, segmentation_id)
             self.update_parts(current, parts, expected_version=expected_version)
             return self.get_segmentation(current)
+
+    def require_current(
+        self, object_id: int, segmentation_id: int | None, *, expected_version: int | None = None
+    ) -> ObjectRow:
+        """The object, if its current segmentation is still the one an edit was read from.
+
+        ``segmentation_id`` is the segmentation the editor holds (None: it saw
+        the object unsegmented) and ``expected_version`` its labels' version
+        then (None: not compared). Otherwise ``VersionConflict`` names the
+        current segmentation and its labels' version (0 and None when the
+        object has none). Call it inside the ``transaction()`` of the write it
+        guards, so nothing can change between the check and the write: this is
+        the rule of every label and segmentation save (``update_current_parts``,
+        the UI's edits and undo).
+        """
+        with self.transaction():
+            obj = self.get_object(object_id)
+            current = obj.current_segmentation_id
+            held = None if segmentation_id is None else int(segmentation_id)
+            seg = None if current is None else self.get_segmentation(current)
+            version = 0 if seg is None else seg.version
+            if current != held:
+                now = "it has none" if current is None else (
+                    f"its current segmentation is {current} (labels version {version})")
+                raise VersionConflict(
+                    f"object {obj.id} was re-segmented: {now}, not {held}; reload and re-apply",
+                    current_version=version, current_segmentation_id=current)
+            if expected_version is not None and version != int(expected_version):
+                raise VersionConflict(
+                    f"segmentation {current} is at version {version}, not {expected_version}: "
+                    "someone saved in between; reload and re-apply",
+                    current_version=version, current_segmentation_id=current)
+            return obj
 
     def _insert_parts(
         self,

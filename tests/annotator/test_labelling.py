@@ -10,6 +10,7 @@ from annotator.app import AnnotatorApp
 from annotator.labelling import LabellingView
 from annotator.state import TUTOR_MODE, LabelSession
 from db import Store
+from server import pipeline
 from tests.annotator.fakes import FakeClient, logged_in, ray_at
 
 
@@ -139,6 +140,82 @@ def test_segmentation_edit_conflicts_with_a_concurrent_label_save(view, store_pa
     res = view.merge(0, 1)
     assert res.conflict
     assert other.current_segmentation(obj.id).id == seg.id  # no new current segmentation
+    other.close()
+
+
+def _saved(store, object_id):
+    """What robots are served and what every stored segmentation holds: the current
+    segmentation's id, then per segmentation its labels' version and parts."""
+    current = store.current_segmentation(object_id).id
+    return current, {s.id: (s.version, [(p.name, p.segment_ids) for p in store.list_parts(s.id)])
+                     for s in store.list_segmentations(object_id)}
+
+
+def test_a_label_save_after_a_resegmentation_elsewhere_is_refused_and_changes_nothing(
+        view, store_path):
+    obj = _hammer(view, 1)
+    view.select_object(obj.id)  # tab A holds the ground-truth segmentation
+    held = view.session.segmentation.id
+    other = Store(store_path)  # the CLI's `segment --object` in another process
+    new = pipeline.segment_object(other, obj.id).segmentation_id
+    before = _saved(other, obj.id)
+    assert before[0] == new != held
+    view.select_segment(0)
+    for res in (view.assign_part("handle"), view.set_functional_label("attention"),
+                view.session.apply_parts({0: "head", 1: "handle"}, "proposal")):
+        assert not res.ok and res.conflict
+        assert f"was re-segmented since you opened it (now segmentation {new}, you see " \
+               f"{held}); reload" in res.message
+    assert view.client.notifications[-1][0] == "Not saved"
+    assert _saved(other, obj.id) == before  # neither the old nor the new labels changed
+    view.reload()
+    assert view.session.segmentation.id == new
+    assert view.assign_part("handle").ok  # after reloading, the save goes to the new one
+    assert other.current_segmentation(obj.id).id == new
+    assert view.session.part_of(0).name == "handle"
+    other.close()
+
+
+def test_undo_after_a_resegmentation_elsewhere_is_refused_and_changes_nothing(
+        view, store_path):
+    obj = _hammer(view, 1)
+    view.select_object(obj.id)
+    view.select_segment(0)
+    assert view.assign_part("head").ok  # something to undo on segmentation 1
+    other = Store(store_path)
+    pipeline.segment_object(other, obj.id)
+    before = _saved(other, obj.id)
+    res = view.undo()
+    assert not res.ok and res.conflict and "re-segmented" in res.message
+    assert _saved(other, obj.id) == before
+
+
+def test_undo_of_a_merge_is_refused_once_another_tab_labelled_the_merged_segmentation(
+        view, store_path):
+    obj = _hammer(view, 1)
+    view.select_object(obj.id)
+    assert view.merge(0, 1).ok  # tab A: a tutor segmentation, current
+    merged = view.session.segmentation
+    other = LabelSession(Store(store_path), obj.id)  # tab B labels the merged one
+    assert other.assign(0, "handle").ok
+    before = _saved(other.store, obj.id)
+    res = view.undo()  # would make segmentation 1 current again, dropping B's labels
+    assert not res.ok and res.conflict and "another tutor saved" in res.message
+    assert _saved(other.store, obj.id) == before and before[0] == merged.id
+    other.store.close()
+
+
+def test_an_accepted_rerun_after_a_resegmentation_elsewhere_is_refused(view, store_path):
+    obj = _hammer(view, 3)  # segmented, unlabelled
+    view.select_object(obj.id)
+    other = Store(store_path)
+    pipeline.segment_object(other, obj.id)
+    before = _saved(other, obj.id)
+    n_faces = view.session.faces.shape[0]
+    res = view.session.apply_segmentation(np.zeros(n_faces, np.int32), None, {0: "head"},
+                                          {"clusters": 1, "smoothing": 0.5})
+    assert not res.ok and res.conflict and "re-segmented" in res.message
+    assert _saved(other, obj.id) == before  # no segmentation added, none made current
     other.close()
 
 

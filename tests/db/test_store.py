@@ -798,6 +798,40 @@ def test_a_new_segmentation_continues_the_versions_of_the_earlier_ones(store, rn
     assert store.get_segmentation(segment_hammer(store, other, rng)).version == 1
 
 
+def test_labelling_an_earlier_segmentation_again_never_reuses_a_version(store, rng):
+    """An undo makes segmentation 1 current again and relabels it: its new version is above
+    segmentation 2's, so a client that read segmentation 2 and sends only the version still
+    conflicts instead of overwriting segmentation 1's labels."""
+    oid = add_hammer(store, rng)
+    first = segment_hammer(store, oid, rng)  # version 1
+    second = segment_hammer(store, oid, rng)  # version 2, current
+    store.set_current_segmentation(oid, first, expected_version=store.get_object(oid).version)
+    assert store.update_parts(first, [{"name": "head", "segment_ids": [0, 1]}],
+                              expected_version=1) == 3  # not 2, segmentation 2's version
+    with pytest.raises(VersionConflict) as err:
+        store.update_current_parts(oid, [{"name": "handle", "segment_ids": [0]}],
+                                   expected_version=2)
+    assert (err.value.current_segmentation_id, err.value.current_version) == (first, 3)
+    assert [(p.name, p.segment_ids) for p in store.list_parts(first)] == [("head", (0, 1))]
+    assert store.get_segmentation(second).version == 2
+
+
+def test_require_current_names_what_changed(store, rng):
+    oid = add_hammer(store, rng)
+    with pytest.raises(VersionConflict, match="re-segmented: it has none, not 7") as err:
+        store.require_current(oid, 7)
+    assert (err.value.current_segmentation_id, err.value.current_version) == (None, 0)
+    assert store.require_current(oid, None).id == oid  # seen unsegmented, still is
+    first = segment_hammer(store, oid, rng)
+    with pytest.raises(VersionConflict, match=rf"its current segmentation is {first}"):
+        store.require_current(oid, None)  # a re-run accepted on an unsegmented view
+    store.update_parts(first, [], expected_version=1)
+    with pytest.raises(VersionConflict, match="at version 2, not 1") as err:
+        store.require_current(oid, first, expected_version=1)
+    assert (err.value.current_segmentation_id, err.value.current_version) == (first, 2)
+    assert store.require_current(oid, first, expected_version=2).current_segmentation_id == first
+
+
 def test_labels_saved_against_an_earlier_segmentation_conflict(store, rng):
     """A tutor who read segmentation 1 at version 1 cannot overwrite the re-segmentation's
     labels, whether the save names the segmentation or (an older client) only the version."""
