@@ -28,6 +28,7 @@ from pathlib import Path
 
 from annotator.access import Access
 from annotator.gate import Gate, lock_down
+from server.settings import Settings
 
 log = logging.getLogger(__name__)
 
@@ -71,10 +72,14 @@ class AnnotatorApp:
         store: an open ``db.Store`` (shared by all clients; it is thread-safe).
         server: the ``viser.ViserServer``.
         store_path: path of the SQLite file (for jobs started from the UI).
+        settings: the server's ``server.settings.Settings`` (the limits the UI applies as
+            the REST API does, e.g. ``max_running_jobs``); None reads the environment.
     """
 
-    def __init__(self, store, server, store_path: Path) -> None:
+    def __init__(self, store, server, store_path: Path, *,
+                 settings: Settings | None = None) -> None:
         self.store, self.server, self.store_path = store, server, Path(store_path)
+        self.settings = Settings() if settings is None else settings
         self.clients: dict[int, ClientViews] = {}
         self.current_object: dict[int, int] = {}
         self._listeners: dict[str, list[Callable]] = {}
@@ -230,8 +235,10 @@ def configure_scene(scene) -> None:
 
 
 def start_annotator(store_path: str | Path, *, host: str = "127.0.0.1",
-                    port: int = 8080) -> AnnotatorHandle:
+                    port: int = 8080, settings: Settings | None = None) -> AnnotatorHandle:
     """Start the annotator UI on ``host:port`` over the store file ``store_path``.
+
+    ``settings``: the limits of :class:`AnnotatorApp` (None: from the environment).
 
     ``store_path`` is the SQLite file (or the data folder holding
     ``partgrasp.sqlite``). ``port=0`` picks a free port; a busy port moves
@@ -266,7 +273,7 @@ def start_annotator(store_path: str | Path, *, host: str = "127.0.0.1",
         store.close()
         raise
     lock_down(server, gate.secret)
-    app = AnnotatorApp(store, server, path)
+    app = AnnotatorApp(store, server, path, settings=settings)
     if port and gate.port != port:
         log.warning("port %d busy: the annotator listens on %d", port, gate.port)
     handle = AnnotatorHandle(app, server, host, int(gate.port), gate)

@@ -6,6 +6,12 @@ the list every :data:`REFRESH_S` seconds: one progress bar and a cancel
 button per unfinished job, the last few finished ones below. Starting and
 cancelling need a tutor key, re-checked when the button is pressed (the view
 is only offered to tutor and admin keys).
+
+A job started here gets the REST API's limits: its parameters are checked by
+its kind (``check_params``: at most ``server.templates.MAX_PER_PART``
+templates per part) and at most ``Settings.max_running_jobs`` jobs are queued
+or running at once (``PARTGRASP_MAX_RUNNING_JOBS``; beyond, the tutor is told
+so and nothing is recorded).
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ import threading
 
 from annotator.access import requires
 from annotator.markup import escape
+from server import jobs
+from server.templates import MAX_PER_PART
 
 log = logging.getLogger(__name__)
 
@@ -22,8 +30,6 @@ REFRESH_S = 1.0
 """Seconds between refreshes of the job list while the view is shown."""
 SHOW_FINISHED = 5
 """Finished jobs listed under the running ones."""
-MAX_PER_PART = 10_000
-"""Most templates per part a build may ask for (the number field's end)."""
 
 
 class JobsView:
@@ -71,14 +77,15 @@ class JobsView:
 
     @requires("tutor")
     def start(self, kind: str) -> int | None:
-        """Start a job of ``kind`` with the chosen parameters; return its id."""
-        from server import jobs
-
+        """Start a job of ``kind`` with the chosen parameters; return its id (None: refused,
+        with a notification saying why, and nothing recorded)."""
         try:
-            params = self.params(kind)
-            if not 1 <= params.get("per_part", 1) <= MAX_PER_PART:
-                raise ValueError(f"templates per part must lie in 1..{MAX_PER_PART}")
-            job_id = jobs.start_job(self.app.store_path, kind, params)
+            job_id = jobs.start_job(self.app.store_path, kind, self.params(kind),
+                                    max_running=self.app.settings.max_running_jobs)
+        except jobs.TooManyJobs as err:
+            self.client.add_notification("Not started: too many jobs", str(err), color="red",
+                                         auto_close_seconds=8.0)
+            return None
         except (ValueError, KeyError, OverflowError) as err:
             self.client.add_notification("Cannot start", str(err), color="red",
                                          auto_close_seconds=8.0)
@@ -91,8 +98,6 @@ class JobsView:
     @requires("tutor")
     def cancel(self, job_id: int) -> dict | None:
         """Ask job ``job_id`` to stop; return its status."""
-        from server import jobs
-
         status = jobs.cancel_job(self.app.store_path, job_id)
         self.refresh()
         return status

@@ -27,9 +27,11 @@ no worker behind; runners write to a log file or nowhere, never to a pipe
 nobody reads; a runner that stops early kills its workers and their children
 and ends with ``os._exit``, not waiting for pool threads that may block.
 
-Admission: :func:`start_job` with ``max_running`` refuses a job with
-:class:`TooManyJobs` while that many are queued or running (the REST API
-answers 429 with ``Retry-After``; ``PARTGRASP_MAX_RUNNING_JOBS``).
+Admission: :func:`start_job` (and :func:`resume_job`) with ``max_running``
+refuses a job with :class:`TooManyJobs` while that many are queued or running.
+Every door that starts a detached job passes ``Settings.max_running_jobs``
+(``PARTGRASP_MAX_RUNNING_JOBS``): the REST API answers 429 with
+``Retry-After``, the UI says so, the CLI's ``--background`` exits 2.
 
 Backends: ``"process"`` (default), a local process pool; ``"ray"``, the same
 units as Ray tasks on a Ray cluster (``ray_address``; None starts a local Ray
@@ -192,13 +194,19 @@ def create_job(store_path: str | Path, kind: str, params: dict, *,
     params = JOB_KINDS[kind].check_params(dict(params))
     with _open(store_path) as store, store.transaction():
         if max_running is not None:
-            active = active_jobs(store)
-            if len(active) >= max_running:
-                raise TooManyJobs(
-                    f"{len(active)} jobs are queued or running (jobs "
-                    f"{', '.join(str(j.id) for j in active)}), the most allowed "
-                    f"(PARTGRASP_MAX_RUNNING_JOBS = {max_running}); retry when one has ended")
+            admit(store, max_running)
         return store.create_job(kind, params)
+
+
+def admit(store, max_running: int, *, exclude: int | None = None) -> None:
+    """Raise :class:`TooManyJobs` if ``max_running`` jobs other than ``exclude`` hold a place
+    (:func:`active_jobs`). Call it in the transaction that records or restarts the job."""
+    active = [j for j in active_jobs(store) if j.id != exclude]
+    if len(active) >= max_running:
+        raise TooManyJobs(
+            f"{len(active)} jobs are queued or running (jobs "
+            f"{', '.join(str(j.id) for j in active)}), the most allowed "
+            f"(PARTGRASP_MAX_RUNNING_JOBS = {max_running}); retry when one has ended")
 
 
 def active_jobs(store) -> list:
@@ -234,6 +242,23 @@ def start_job(store_path: str | Path, kind: str, params: dict, *,
     spawn(store_path, job_id, log_file=log_file, backend=backend, workers=workers,
           ray_address=ray_address)
     return job_id
+
+
+def resume_job(store_path: str | Path, job_id: int, *, log_file: str | Path | None = None,
+               backend: str = "process", workers: int = SETTINGS.workers,
+               ray_address: str | None = None,
+               max_running: int | None = None) -> subprocess.Popen:
+    """Resume job ``job_id`` in a detached runner (:func:`spawn`); its handle.
+
+    ``max_running`` as :func:`create_job`, the job itself not counted: a
+    resumed runner holds a place like a new one. ``NotFound`` for an unknown job.
+    """
+    with _open(store_path) as store, store.transaction():
+        store.get_job(job_id)
+        if max_running is not None:
+            admit(store, max_running, exclude=job_id)
+    return spawn(store_path, job_id, log_file=log_file, backend=backend, workers=workers,
+                 ray_address=ray_address)
 
 
 def spawn(store_path: str | Path, job_id: int, *, log_file: str | Path | None = None,

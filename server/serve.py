@@ -158,7 +158,8 @@ def start_ui(settings: Settings):
         log.warning("the labelling UI is not available in this build (%s); serving the API only",
                     exc)
         return None
-    return start_annotator(store_file(settings), host=settings.ui_host, port=settings.ui_port)
+    return start_annotator(store_file(settings), host=settings.ui_host, port=settings.ui_port,
+                           settings=settings)
 
 
 def serve(settings: Settings, *, ui: bool = True) -> None:

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from db.store import Store
+    from server.settings import Settings
 
 Subparsers = argparse._SubParsersAction
 """What ``ArgumentParser.add_subparsers`` returns: each module adds its commands to one."""
@@ -97,6 +98,24 @@ def open_store(args: argparse.Namespace) -> Store:
     from db.store import open_store as open_home
 
     return open_home(args.home)
+
+
+def settings(args: argparse.Namespace, **overrides) -> Settings:
+    """``server.settings.Settings`` from the environment with ``--home`` and ``overrides`` on
+    top (the limits every door applies, e.g. ``max_running_jobs``); a bad ``PARTGRASP_*``
+    variable is a usage error naming it."""
+    from pydantic import ValidationError
+
+    from server.settings import Settings
+
+    if getattr(args, "home", None) is not None:
+        overrides["home"] = Path(args.home)
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        name = "PARTGRASP_" + "_".join(str(p) for p in err["loc"]).upper()
+        raise UsageError(f"{name}: {err['msg']} (got {err.get('input')!r})") from None
 
 
 def write_json(path: str, payload: dict) -> None:

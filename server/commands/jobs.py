@@ -7,7 +7,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from server.commands.common import Subparsers, command, group, non_negative_int, progress_bar
+from server.commands.common import (
+    Subparsers,
+    UsageError,
+    command,
+    group,
+    non_negative_int,
+    progress_bar,
+    settings,
+)
 
 
 def add_job_options(q: argparse.ArgumentParser) -> None:
@@ -22,7 +30,8 @@ def add_job_options(q: argparse.ArgumentParser) -> None:
     q.add_argument("--workers", type=non_negative_int, default=2,
                    help="worker processes (default 2; 0 = run in this process)")
     q.add_argument("--background", action="store_true",
-                   help="start the job in the background and return its id")
+                   help="start the job in the background and return its id (refused while "
+                        "$PARTGRASP_MAX_RUNNING_JOBS jobs, default 2, are queued or running)")
     add_backend_options(q)
 
 
@@ -54,14 +63,21 @@ def run_job(args: argparse.Namespace, kind: str, params: dict,
 
     Returns ``(result, 0)`` when it is done here, and ``(None, status)`` when
     there is no result to show: 0 when it was started in the background, 1 when
-    it failed or was cancelled (the reason is printed).
+    it failed or was cancelled (the reason is printed). In the background at
+    most ``PARTGRASP_MAX_RUNNING_JOBS`` jobs are queued or running, as over
+    REST: beyond, a usage error (one line, exit 2) and nothing is recorded.
     """
     from server import jobs
 
     home = store_home(args)
     if getattr(args, "background", False):
-        job_id = jobs.start_job(home, kind, params, backend=args.backend,
-                                workers=args.workers, ray_address=args.ray_address)
+        limit = settings(args).max_running_jobs
+        try:
+            job_id = jobs.start_job(home, kind, params, backend=args.backend,
+                                    workers=args.workers, ray_address=args.ray_address,
+                                    max_running=limit)
+        except jobs.TooManyJobs as exc:
+            raise UsageError(str(exc)) from None
         print(f"job {job_id} started in the background "
               f"(follow: partgrasp jobs list; stop: partgrasp jobs cancel {job_id})")
         return None, 0
@@ -121,8 +137,13 @@ def cmd_jobs_resume(args: argparse.Namespace) -> int:
     from server import jobs
 
     if args.background:
-        jobs.spawn(store_home(args), args.id, backend=args.backend, workers=args.workers,
-                   ray_address=args.ray_address)
+        limit = settings(args).max_running_jobs
+        try:
+            jobs.resume_job(store_home(args), args.id, backend=args.backend,
+                            workers=args.workers, ray_address=args.ray_address,
+                            max_running=limit)
+        except jobs.TooManyJobs as exc:
+            raise UsageError(str(exc)) from None
         print(f"job {args.id} resumed in the background")
         return 0
     s = follow_job(args, args.id, "resume")
@@ -144,5 +165,6 @@ def add_parsers(sub: Subparsers) -> None:
     c.add_argument("--workers", type=non_negative_int, default=2,
                    help="worker processes (default 2; 0 = run in this process)")
     c.add_argument("--background", action="store_true",
-                   help="resume it in a detached process and return at once")
+                   help="resume it in a detached process and return at once (refused while "
+                        "$PARTGRASP_MAX_RUNNING_JOBS other jobs are queued or running)")
     add_backend_options(c)

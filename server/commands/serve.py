@@ -5,9 +5,15 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from pathlib import Path
 
-from server.commands.common import Subparsers, UsageError, command, group, open_store
+from server.commands.common import (
+    Subparsers,
+    UsageError,
+    command,
+    group,
+    open_store,
+    settings,
+)
 
 
 def add_serve_options(p: argparse.ArgumentParser) -> None:
@@ -31,26 +37,15 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
 
 def server_settings(args: argparse.Namespace):
     """``server.settings.Settings`` from the environment, with the serve options given on top."""
-    from pydantic import ValidationError
-
-    from server.settings import Settings
-
     for flag, port in (("--api-port", args.api_port), ("--ui-port", args.ui_port)):
         if port is not None and not 0 <= port <= 65535:
             raise UsageError(f"{flag} must be between 0 and 65535 (0 = any free port)")
     given = {"host": args.host, "api_port": args.api_port, "ui_host": args.ui_host,
              "ui_port": args.ui_port}
     overrides = {k: v for k, v in given.items() if v is not None}
-    if args.home is not None:
-        overrides["home"] = Path(args.home)
     if getattr(args, "skip_db_check", False):
         overrides["check_db"] = False
-    try:
-        return Settings(**overrides)
-    except ValidationError as exc:  # a bad PARTGRASP_* variable: name it in one line
-        err = exc.errors()[0]
-        name = "PARTGRASP_" + "_".join(str(p) for p in err["loc"]).upper()
-        raise UsageError(f"{name}: {err['msg']} (got {err.get('input')!r})") from None
+    return settings(args, **overrides)
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -67,11 +62,12 @@ def cmd_ui(args: argparse.Namespace) -> int:
 
     from annotator.app import start_annotator
 
-    with open_store(args) as store:  # creates the folder and the schema on first use
-        path = store.path
     if not 0 <= args.port <= 65535:
         raise UsageError("--port must be between 0 and 65535 (0 = any free port)")
-    handle = start_annotator(path, host=args.ui_host, port=args.port)
+    limits = settings(args)  # the jobs limit of the UI's Jobs view
+    with open_store(args) as store:  # creates the folder and the schema on first use
+        path = store.path
+    handle = start_annotator(path, host=args.ui_host, port=args.port, settings=limits)
     print(f"annotator UI at {handle.url} (store {path}); log in with an API key "
           "(partgrasp keys create --role tutor); Ctrl-C stops it", flush=True)
     try:

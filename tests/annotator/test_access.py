@@ -132,6 +132,33 @@ def test_jobs_and_tutor_views_need_a_tutor_key(env, monkeypatch):
     assert len(app.store.list_jobs()) == 2
 
 
+def test_jobs_started_in_the_ui_get_the_rest_apis_size_bounds_and_running_jobs_limit(
+        env, monkeypatch):
+    from annotator.app import AnnotatorApp
+    from server import jobs
+
+    env_app, client = env
+    monkeypatch.setattr(jobs, "spawn", lambda *a, **k: None)  # jobs stay queued
+    monkeypatch.setenv("PARTGRASP_MAX_RUNNING_JOBS", "1")  # what `partgrasp serve` reads
+    app = AnnotatorApp(env_app.store, env_app.server, env_app.store_path)
+    assert app.settings.max_running_jobs == 1
+    view = JobsView(app, client, logged_in(app.store, "tutor"))
+    view.per_part.value = 201  # one above the API's bound
+    assert view.start("templates_build") is None
+    assert client.notifications[-1] == (
+        "Cannot start", "per_part must be a whole number from 1 to 200, got 201")
+    view.per_part.value = 3
+    first = view.start("templates_build")
+    assert first is not None
+    assert view.start("evaluate") is None  # the limit is full: refused, not queued
+    title, body = client.notifications[-1]
+    assert title == "Not started: too many jobs"
+    assert f"(jobs {first}), the most allowed (PARTGRASP_MAX_RUNNING_JOBS = 1)" in body
+    assert [j.id for j in app.store.list_jobs()] == [first]
+    app.store.request_cancel(first)  # a place is free again
+    assert view.start("evaluate") == first + 1
+
+
 def test_login_admits_valid_keys_only_and_builds_the_roles_views(env):
     app, client = env
     app._on_connect(client)

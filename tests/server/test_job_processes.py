@@ -12,7 +12,7 @@ import pytest
 
 from db.store import open_store
 from planner.dataset import generate_object
-from server import jobs, pipeline
+from server import cli, jobs, pipeline
 
 PARAMS = {"category": "hammer", "grasps_per_instance": 3}
 """An evaluation of 3 hammers: seconds per unit with 2 workers, long enough to catch it."""
@@ -113,3 +113,31 @@ def test_post_jobs_beyond_the_limit_gets_429_with_retry_after(api, monkeypatch):
     assert r.status_code == 429 and r.headers["retry-after"] == str(jobs.RETRY_AFTER_S)
     assert "PARTGRASP_MAX_RUNNING_JOBS" in r.json()["detail"]
     assert api.store.counts()["jobs"] == limit
+
+
+def test_cli_background_jobs_beyond_the_limit_are_one_line_and_exit_2(tmp_path, monkeypatch,
+                                                                      capsys):
+    home = str(tmp_path / "home")
+    monkeypatch.setattr(jobs, "spawn", lambda *a, **k: None)  # jobs stay queued
+    monkeypatch.setenv("PARTGRASP_MAX_RUNNING_JOBS", "1")
+    assert cli.main(["--home", home, "weights", "fit", "--background"]) == 0
+    capsys.readouterr()
+    for argv in (["templates", "build", "--category", "hammer", "--background"],
+                 ["evaluate", "--category", "all", "--background"],
+                 ["weights", "fit", "--background"]):
+        assert cli.main(["--home", home, *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("partgrasp: error: 1 jobs are queued")
+        assert "(jobs 1), the most allowed (PARTGRASP_MAX_RUNNING_JOBS = 1)" in err
+    with open_store(home) as store:
+        assert [j.id for j in store.list_jobs()] == [1]  # nothing recorded
+    second = jobs.create_job(home, "weights_fit", {})  # recorded by a foreground run
+    assert cli.main(["--home", home, "jobs", "resume", str(second), "--background"]) == 2
+    assert "PARTGRASP_MAX_RUNNING_JOBS = 1" in capsys.readouterr().err
+    with open_store(home) as store:
+        store.request_cancel(second)  # a queued job: cancelled at once, its place free
+    assert cli.main(["--home", home, "jobs", "resume", "1", "--background"]) == 0  # not itself
+    monkeypatch.setenv("PARTGRASP_MAX_RUNNING_JOBS", "0")
+    assert cli.main(["--home", home, "weights", "fit", "--background"]) == 2
+    assert capsys.readouterr().err.startswith(
+        "partgrasp: error: PARTGRASP_MAX_RUNNING_JOBS: Input should be greater than or equal")
