@@ -8,7 +8,7 @@ cancelling need a tutor key, re-checked when the button is pressed (the view
 is only offered to tutor and admin keys).
 
 A job started here gets the REST API's limits: its parameters are checked by
-its kind (``check_params``: at most ``server.templates.MAX_PER_PART``
+its kind (``check_params``: at most ``server.limits.MAX_PER_PART``
 templates per part) and at most ``Settings.max_running_jobs`` jobs are queued
 or running at once (``PARTGRASP_MAX_RUNNING_JOBS``; beyond, the tutor is told
 so and nothing is recorded).
@@ -22,7 +22,7 @@ import threading
 from annotator.access import requires
 from annotator.markup import escape
 from server import jobs
-from server.templates import MAX_PER_PART
+from server.limits import MAX_PER_PART
 
 log = logging.getLogger(__name__)
 

@@ -84,6 +84,22 @@ mugs 10-13 cm wide and barrels bulging by a fifth or more.
 MAX_RIPPLES = 14
 """Most grip rings / grooves / fins on one part: long parts get a coarser pitch
 instead of more faces."""
+MIN_RESOLUTION = TOL.min_segments
+"""Fewest segments around a circle (``resolution``); coarser circles are not round."""
+MAX_RESOLUTION = 192
+"""Most segments around a circle: four times the default, under 130k faces for the largest
+object (a mug; faces grow with the square of the resolution), below the API's 200k-face
+upload limit."""
+
+
+def check_resolution(resolution: object) -> int:
+    """``resolution`` as an int if it is a whole number in
+    ``MIN_RESOLUTION..MAX_RESOLUTION``, else ``ValueError`` saying so."""
+    if (isinstance(resolution, bool) or not isinstance(resolution, int | np.integer)
+            or not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION):
+        raise ValueError(f"resolution must be a whole number from {MIN_RESOLUTION} to "
+                         f"{MAX_RESOLUTION}, got {str(resolution)[:24]}")
+    return int(resolution)
 
 
 @dataclass(frozen=True, eq=False)
@@ -811,13 +827,14 @@ def generate_object(
     cat = categories.get(category)
     if category not in _BUILDERS:
         raise KeyError(f"no generator for category {category!r}")
+    resolution = check_resolution(resolution)
     oseed = object_seed(seed, category, index)
     styles = object_styles(category, index, seed)
     params: dict = {
         "dataset_seed": int(seed),
         "index": int(index),
         "styles": dict(styles),
-        "resolution": int(resolution),
+        "resolution": resolution,
     }
     draw = _Draw(np.random.default_rng(oseed), params)
     pieces = _BUILDERS[category](draw, styles, int(resolution))
@@ -887,6 +904,7 @@ def generate_dataset(
     counts = default_counts() if counts is None else dict(counts)
     for c in counts:
         categories.get(c)
+    check_resolution(resolution)  # before the first object is built
     total = sum(counts.values())
     out: list[GeneratedObject] = []
     for category, n in counts.items():

@@ -354,6 +354,11 @@ def object_radius(vertices: np.ndarray, center: np.ndarray) -> float:
 
 
 _JSON_KEYS = ("points", "normals", "center_of_mass", "radius", "mu", "edges")
+MAX_JSON_CONTACTS = 32
+"""Most contacts a contacts file may give (the hands' grasps have fewer than 20)."""
+MAX_JSON_EDGES = 16
+"""Most friction-cone edges a contacts file (or ``--edges``) may ask for. The hull of
+contacts x edges wrenches in 6-D grows fast: 32 x 16 takes seconds, 100 x 32 minutes."""
 
 
 def quality_from_json(
@@ -371,7 +376,8 @@ def quality_from_json(
         The :class:`GraspQuality` of :func:`grasp_quality`.
 
     Raises:
-        ValueError: with a message naming the offending field.
+        ValueError: with a message naming the offending field; also beyond
+            :data:`MAX_JSON_CONTACTS` contacts or :data:`MAX_JSON_EDGES` edges.
     """
     if not isinstance(data, dict):
         raise ValueError(f"contacts JSON must be an object, got {type(data).__name__}")
@@ -401,6 +407,9 @@ def quality_from_json(
         return float(value)
 
     points = vectors("points")
+    if len(points) > MAX_JSON_CONTACTS:
+        raise ValueError(f"'points' has {len(points)} contacts; at most {MAX_JSON_CONTACTS} "
+                         "are allowed")
     normals = vectors("normals")
     if len(normals) != len(points):
         raise ValueError(f"'normals' has {len(normals)} rows but 'points' has {len(points)}")
@@ -421,8 +430,10 @@ def quality_from_json(
     if not (math.isfinite(mu_value) and mu_value >= 0.0):
         raise ValueError(f"'mu' must be >= 0, got {mu_value}")
     edges_value = edges if edges is not None else data.get("edges", DEFAULT_EDGES)
-    if isinstance(edges_value, bool) or not isinstance(edges_value, int) or edges_value < 3:
-        raise ValueError(f"'edges' must be an integer >= 3, got {edges_value!r}")
+    if (isinstance(edges_value, bool) or not isinstance(edges_value, int)
+            or not 3 <= edges_value <= MAX_JSON_EDGES):
+        raise ValueError(f"'edges' must be an integer from 3 to {MAX_JSON_EDGES}, "
+                         f"got {str(edges_value)[:24]}")
 
     return grasp_quality(
         points, normals, center=center, radius=radius, mu=mu_value, edges=edges_value

@@ -25,6 +25,7 @@ from fastapi import HTTPException, Request, Security
 from fastapi.security import APIKeyHeader
 
 from db.rows import API_ROLES
+from server.limits import MAX_KEY_LABEL
 
 HEADER = "X-API-Key"
 KEY_PREFIX = "pg_"
@@ -60,10 +61,14 @@ def create_key(store, role: str, *, label: str = "") -> tuple[int, str]:
     """Make a key of ``role``, store its hash; return ``(key id, key)``.
 
     The key itself is not stored anywhere: show it to the user once.
-    ``ValueError`` for an unknown role.
+    ``ValueError`` for an unknown role or a label over :data:`server.limits.MAX_KEY_LABEL`
+    characters (the REST model's bound, here for the CLI).
     """
     if role not in ROLE_RANK:
         raise ValueError(f"role must be one of {', '.join(API_ROLES)}, got {role!r}")
+    if len(label) > MAX_KEY_LABEL:
+        raise ValueError(f"the key's label is {len(label)} characters long; at most "
+                         f"{MAX_KEY_LABEL} are allowed")
     key = new_key()
     key_id = store.add_api_key(hash_key(key), role, label=label)
     return key_id, key

@@ -59,6 +59,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from server.limits import MAX_WORKERS
+
 log = logging.getLogger(__name__)
 
 Progress = Callable[[int, int], None]
@@ -267,8 +269,8 @@ def spawn(store_path: str | Path, job_id: int, *, log_file: str | Path | None = 
     """Run (or resume) job ``job_id`` in a detached process; return its handle."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if int(workers) < 0:
-        raise ValueError(f"workers must be >= 0, got {workers}")
+    if not 0 <= int(workers) <= MAX_WORKERS:
+        raise ValueError(f"workers must be >= 0 and at most {MAX_WORKERS}, got {workers}")
     argv = [sys.executable, "-m", "server.jobs", str(store_path), str(int(job_id)),
             "--backend", backend, "--workers", str(int(workers))]
     if ray_address:
@@ -592,8 +594,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=SETTINGS.workers)
     ap.add_argument("--ray-address", default=None)
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
-    if args.workers < 0:
-        ap.error(f"--workers must be >= 0, got {args.workers}")
+    if not 0 <= args.workers <= MAX_WORKERS:
+        ap.error(f"--workers must be >= 0 and at most {MAX_WORKERS}, got {args.workers}")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     settings = JobSettings(workers=args.workers, backend=args.backend,
                            ray_address=args.ray_address)

@@ -16,6 +16,7 @@ import numpy as np
 
 from db import AlreadyExists, NotFound, Store, VersionConflict
 from planner import categories
+from server.limits import MAX_ID
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +81,12 @@ def store_generated(store: Store, objects: Iterable) -> tuple[int, int]:
 
 
 def store_imported(store: Store, mesh, *, name: str, category: str) -> int:
-    """Store an imported mesh (``planner.mesh_io.ImportedMesh``); return the object id."""
+    """Store an imported mesh (``planner.mesh_io.ImportedMesh``); return the object id.
+
+    ``name`` follows the API's name rule (``planner.categories.check_name``), as it does
+    from every door (``partgrasp import --name``, ``POST /objects``); ``ValueError`` else.
+    """
+    categories.check_name(name, "object name")
     ensure_categories(store)
     return store.add_object(
         name=name, category=category, vertices=mesh.vertices, faces=mesh.faces,
@@ -94,6 +100,8 @@ def resolve_object(store: Store, ref: str | int):
     """The object with id ``ref`` (digits) or name ``ref``; ``NotFound`` otherwise."""
     text = str(ref)
     if text.isdigit():
+        if int(text) > MAX_ID:  # no such id, and too large for SQLite to look up
+            raise NotFound(f"no object with id {text[:40]}")
         return store.get_object(int(text))
     return store.find_object(text)
 
@@ -279,6 +287,7 @@ def add_hand(store: Store, urdf, descriptor) -> HandInfo:
     if not urdf.is_file():
         raise FileNotFoundError(f"no such URDF: {urdf}")
     hand = hands.load_hand(descriptor, urdf=urdf)
+    categories.check_name(hand.name, "hand name")  # the API's rule, before it is stored
     if hand.name in hands.BUILTIN_HANDS:
         raise ValueError(f"{hand.name!r} is a built-in hand; give yours another name")
     data = json.loads(descriptor.read_text())

@@ -39,6 +39,14 @@ from planner.transferability import (
     fit_weights,
     transferability,
 )
+from server.limits import (
+    MAX_BOUND_M,
+    MAX_EVALUATIONS,
+    MAX_GRASPS_PER_INSTANCE,
+    MAX_OPT_INSTANCES,
+    MAX_PER_PART,
+    MAX_SEED,
+)
 
 log = logging.getLogger(__name__)
 
@@ -123,23 +131,6 @@ class ParamsError(ValueError, KeyError):
     __str__ = BaseException.__str__  # the message as it is, not quoted like a KeyError's
 
 
-MAX_COUNT = 10_000
-"""Upper limit of a count parameter without a tighter bound of its own."""
-
-MAX_PER_PART = 200
-"""Most template candidates per part (each is planned and transferred to every instance)."""
-MAX_EVALUATIONS = 500
-"""Most Subplex evaluations per optimisation (``maxeval``)."""
-MAX_GRASPS_PER_INSTANCE = 50
-"""Most grasps planned per instance in an evaluation or a weight fit."""
-MAX_OPT_INSTANCES = 100
-"""Most instances the optimiser's objective uses per fold."""
-MAX_BOUND_M = 0.1
-"""Largest translation bound of the optimiser, metres (the default is 0.01)."""
-
-MAX_SEED = 2**63 - 1
-"""Largest seed: seeds are stored as SQLite integers (numpy wants them >= 0)."""
-
 def _shown(value: Any) -> str:
     """``repr(value)`` for a message, cut short (a parameter may be a 12 MB list)."""
     short = reprlib.Repr()
@@ -186,9 +177,14 @@ def _flag(key: str, value: Any) -> None:
 
 
 def _name(key: str, value: Any) -> None:
-    """A non-empty string (a hand name; whether it is registered is checked on loading)."""
-    if not isinstance(value, str) or not value:
+    """A name by the API's rule (:func:`planner.categories.check_name`; a hand name: whether
+    it is registered is checked on loading)."""
+    if not isinstance(value, str):
         raise ParamsError(f"{key} must be a name, got {_shown(value)}")
+    try:
+        categories.check_name(value, f"{key} name")
+    except ValueError as exc:
+        raise ParamsError(f"{key} must be a name, got {_shown(value)} ({exc})") from None
 
 
 def _labels(key: str, value: Any) -> None:
@@ -205,6 +201,7 @@ def _category(*, all_ok: bool) -> Check:
             raise ParamsError(f"{key} must be a category name, got {_shown(value)}")
         if all_ok and value == "all":
             return
+        _name(key, value)  # before it is quoted in a message
         try:
             categories.get(value)
         except KeyError as exc:

@@ -12,10 +12,11 @@ from fastapi import APIRouter, Path, Query
 
 from server.api.deps import AUTH_RESPONSES, Robot, SettingsDep, StoreDep, Tutor, Unavailable
 from server.api.models import ErrorOut, JobIn, JobOut, job_out
+from server.limits import MAX_ID
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], responses=AUTH_RESPONSES)
 
-JobId = Annotated[int, Path(ge=1, le=2**62, description="job id")]
+JobId = Annotated[int, Path(ge=1, le=MAX_ID, description="job id")]
 _NOT_FOUND = {404: {"model": ErrorOut}}
 JobStatus = Literal["queued", "running", "done", "failed", "cancelled"]  # db.rows.JOB_STATUSES
 

@@ -9,10 +9,11 @@ from fastapi import APIRouter, Path, Response
 from server.api.deps import AUTH_RESPONSES, Admin, StoreDep
 from server.api.models import ErrorOut, KeyIn, KeyOut, NewKeyOut, key_out
 from server.auth import create_key
+from server.limits import MAX_ID
 
 router = APIRouter(prefix="/keys", tags=["keys"], responses=AUTH_RESPONSES)
 
-KeyId = Annotated[int, Path(ge=1, le=2**62, description="key id")]
+KeyId = Annotated[int, Path(ge=1, le=MAX_ID, description="key id")]
 
 
 @router.get("", response_model=list[KeyOut])

@@ -20,13 +20,12 @@ from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, m
 
 from planner.categories import MAX_PARTS, NAME_MAX_LENGTH, NAME_PATTERN
 from planner.geometry import GeometryTolerances, is_rotation, matrix_from_pose, normalize_quat
+from server.limits import MAX_ID, MAX_KEY_LABEL
 
 MAX_COORD_M = 100.0
 """Largest absolute coordinate accepted in a pose or a primitive, metres."""
 MAX_PRIMITIVE_SIZE_M = 3.0
 """Largest primitive extent accepted, metres (the importer's largest object)."""
-MAX_PAGE = 500
-"""Largest page of a paginated list."""
 MAX_SIMULATED = 50
 """Most grasps a transfer request may have closed in simulation."""
 _AXES_TOL = GeometryTolerances(rigid_atol=1e-3)
@@ -310,7 +309,7 @@ class PartsUpdate(_Model):
 
     version: StrictInt = Field(ge=1, le=2**31)
     segmentation_id: StrictInt | None = Field(
-        default=None, ge=1, le=2**62, description="the segmentation the labels were read "
+        default=None, ge=1, le=MAX_ID, description="the segmentation the labels were read "
         "from (GET .../parts gives it); recommended")
     parts: list[PartIn] = Field(max_length=MAX_PARTS)
 
@@ -695,7 +694,7 @@ class KeyIn(_Model):
     """Make an API key."""
 
     role: Role
-    label: str = Field(default="", max_length=200)
+    label: str = Field(default="", max_length=MAX_KEY_LABEL)
 
 
 class KeyOut(BaseModel):

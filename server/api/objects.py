@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import re
 from typing import Annotated
 
 from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
 
 from db import NotFound
+from planner.categories import check_name
 from server.api.deps import (
     AUTH_RESPONSES,
     Admin,
@@ -18,7 +18,6 @@ from server.api.deps import (
 )
 from server.api.meshes import OBJECT_FORM, load_upload
 from server.api.models import (
-    MAX_PAGE,
     ConflictOut,
     ErrorOut,
     MeshFormat,
@@ -32,11 +31,11 @@ from server.api.models import (
     parts_out,
     segmentation_out,
 )
+from server.limits import MAX_ID, MAX_PAGE
 
 router = APIRouter(prefix="/objects", tags=["objects"], responses=AUTH_RESPONSES)
 
-ObjectId = Annotated[int, Path(ge=1, le=2**62, description="object id")]
-_NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+ObjectId = Annotated[int, Path(ge=1, le=MAX_ID, description="object id")]
 _NOT_FOUND = {404: {"model": ErrorOut}}
 
 
@@ -87,10 +86,10 @@ def upload_object(
     filename = file.filename or "upload"
     stem, _, ext = filename.rpartition(".")
     object_name = name if name is not None else (stem or filename)
-    if not _NAME_RE.match(object_name):
-        raise ValueError(
-            f"object name {object_name!r} must be 1-64 letters, digits, '_', '.' or '-'"
-            " (give name=...)")
+    try:  # before the upload is read; pipeline.store_imported applies the same rule
+        check_name(object_name, "object name")
+    except ValueError as exc:
+        raise ValueError(f"{exc} (give name=...)") from None
     data = file.file.read(settings.max_upload_bytes + 1)
     mesh = load_upload(data, file_format or ext or "", settings=settings,
                        max_faces=settings.max_faces, units=units, wording=OBJECT_FORM,

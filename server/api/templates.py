@@ -26,7 +26,8 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 
 from db import NotFound
 from server.api.deps import AUTH_RESPONSES, Robot, StoreDep
-from server.api.models import MAX_PAGE, ErrorOut, ExcludedPart, TemplatePage, template_page_json
+from server.api.models import ErrorOut, ExcludedPart, TemplatePage, template_page_json
+from server.limits import MAX_PAGE
 
 router = APIRouter(prefix="/templates", tags=["templates"], responses=AUTH_RESPONSES)
 

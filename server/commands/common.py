@@ -12,6 +12,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from server.limits import MAX_WORKERS
+
 if TYPE_CHECKING:
     from db.store import Store
     from server.settings import Settings
@@ -62,6 +64,51 @@ def non_negative_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def worker_count(text: str) -> int:
+    """An argparse ``type``: worker processes, 0 to :data:`server.limits.MAX_WORKERS`."""
+    value = non_negative_int(text)
+    if value > MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_WORKERS}, got {value}")
+    return value
+
+
+# -- checks: the API's rules for what the options give ----------------------------
+
+
+def checked_name(value: str | None, option: str, what: str) -> str | None:
+    """``value`` (None: the option was not given) if it follows the API's name rule
+    (``planner.categories.check_name``), else a usage error naming ``option``."""
+    if value is None:
+        return None
+    from planner.categories import check_name
+
+    try:
+        return check_name(value, what)
+    except ValueError as exc:
+        raise UsageError(f"{option}: {exc}") from None
+
+
+def checked_category(value: str | None, option: str = "--category") -> str | None:
+    """``value`` (None: not given) if it names a category, else a usage error listing them."""
+    if checked_name(value, option, "category name") is None:
+        return None
+    from planner import categories
+
+    if value not in categories.CATEGORIES:
+        known = ", ".join(categories.CATEGORIES)
+        raise UsageError(f"{option}: unknown category {value!r} (known: {known})")
+    return value
+
+
+def bounded(value: int, option: str, lo: int, hi: int) -> int:
+    """``value`` if it lies in ``lo..hi`` (bounds of :mod:`server.limits`), else a usage error
+    naming ``option`` (the number quoted short: it may have thousands of digits)."""
+    if not lo <= value <= hi:
+        shown = str(value) if len(str(value)) <= 24 else f"{str(value)[:20]}..."
+        raise UsageError(f"{option} must be between {lo} and {hi}, got {shown}")
     return value
 
 

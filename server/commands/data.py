@@ -10,34 +10,33 @@ from server.commands.common import (
     Subparsers,
     UsageError,
     add_units_option,
+    bounded,
+    checked_category,
+    checked_name,
     command,
     group,
     open_store,
     progress_bar,
 )
+from server.limits import MAX_COUNT, MAX_SEED
 
 
 def parse_counts(items: Sequence[str] | None) -> dict[str, int] | None:
     """Parse ``CATEGORY=N`` items into a dict, checking names and numbers."""
     if not items:
         return None
-    from planner import categories
-
     counts: dict[str, int] = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep:
-            raise UsageError(f"--count takes CATEGORY=N, got {item!r}")
-        if name not in categories.CATEGORIES:
-            known = ", ".join(categories.CATEGORIES)
-            raise UsageError(f"--count: unknown category {name!r} (known: {known})")
+            raise UsageError(f"--count takes CATEGORY=N, got {item[:80]!r}")
+        checked_category(name, "--count")
         try:
             n = int(value)
         except ValueError:
-            raise UsageError(f"--count {item!r}: N must be a whole number") from None
-        if not 0 <= n <= 10_000:
-            raise UsageError(f"--count {item!r}: N must be between 0 and 10000")
-        counts[name] = n
+            raise UsageError(f"--count {name}=N: N must be a whole number, got {value[:24]!r}"
+                             ) from None
+        counts[name] = bounded(n, f"--count {name}=N: N", 0, MAX_COUNT)
     return counts
 
 
@@ -45,6 +44,8 @@ def cmd_dataset_generate(args: argparse.Namespace) -> int:
     from planner import dataset
 
     given = parse_counts(args.count) or {}
+    bounded(args.seed, "--seed", 0, MAX_SEED)
+    bounded(args.resolution, "--resolution", dataset.MIN_RESOLUTION, dataset.MAX_RESOLUTION)
     if args.only and not given:
         raise UsageError("--only needs at least one --count CATEGORY=N")
     counts = given if args.only else {**dataset.default_counts(), **given}
@@ -77,12 +78,15 @@ IMPORT_WORDING = {
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    from planner import categories, mesh_io
+    from planner import mesh_io
     from server import pipeline
 
-    if args.category not in categories.CATEGORIES:
-        known = ", ".join(categories.CATEGORIES)
-        raise UsageError(f"unknown category {args.category!r} (known: {known})")
+    checked_category(args.category)
+    name = args.name or Path(args.mesh).stem
+    checked_name(name, "--name" if args.name else "--name (default: the file name)",
+                 "object name")
+    if args.max_faces < 4:  # PARTGRASP_MAX_FACES's bound; the file's size bounds the rest
+        raise UsageError(f"--max-faces must be at least 4, got {args.max_faces}")
     limits = mesh_io.ImportLimits(max_faces=args.max_faces)
     try:
         mesh = mesh_io.load_mesh(
@@ -94,7 +98,6 @@ def cmd_import(args: argparse.Namespace) -> int:
         )
     except mesh_io.MeshImportError as exc:
         raise UsageError(exc.message(IMPORT_WORDING)) from None
-    name = args.name or Path(args.mesh).stem
     with open_store(args) as store:
         object_id = pipeline.store_imported(store, mesh, name=name, category=args.category)
     for line in mesh.report:
@@ -136,6 +139,7 @@ def cmd_db_info(args: argparse.Namespace) -> int:
 
 
 def cmd_objects_list(args: argparse.Namespace) -> int:
+    checked_category(args.category)  # an unknown one is an error, as over REST
     with open_store(args) as store:
         rows = store.list_objects(category=args.category)
     if not rows:

@@ -8,12 +8,16 @@ from server.commands.common import (
     Subparsers,
     UsageError,
     add_json_option,
+    bounded,
+    checked_category,
+    checked_name,
     command,
     open_store,
     progress_bar,
     write_json,
 )
 from server.commands.serve import add_serve_options, cmd_serve
+from server.limits import MAX_PER_PART, MAX_SEED
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -21,6 +25,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     if not 1 <= args.grasps <= 100:
         raise UsageError("--grasps must be between 1 and 100")
+    checked_name(args.hand, "--hand", "hand name")
     with open_store(args) as store:
         print(f"store: {store.path}")
         summary = pipeline.run_demo(
@@ -47,13 +52,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_demo_robot(args: argparse.Namespace) -> int:
     import time
 
-    from planner import categories
     from server import online, pipeline
 
     if not 1 <= args.trials <= 1000:
         raise UsageError("--trials must be between 1 and 1000")
     for c in args.category:
-        categories.get(c)
+        checked_category(c)
+    checked_name(args.task, "--task", "task name")
+    bounded(args.per_part, "--per-part", 1, MAX_PER_PART)
+    if args.seed is not None:
+        bounded(args.seed, "--seed", 0, MAX_SEED)
     viewer = None
     if args.gui_port is not None:
         if not 0 <= args.gui_port <= 65535:

@@ -10,12 +10,14 @@ from pathlib import Path
 from server.commands.common import (
     Subparsers,
     UsageError,
+    bounded,
     command,
     group,
-    non_negative_int,
     progress_bar,
     settings,
+    worker_count,
 )
+from server.limits import MAX_ID, MAX_WORKERS
 
 
 def add_job_options(q: argparse.ArgumentParser) -> None:
@@ -27,8 +29,9 @@ def add_job_options(q: argparse.ArgumentParser) -> None:
                    help="part labels: the generated objects' ground truth (the "
                         "paper's tutor-corrected parts) or the stored segmentation's "
                         "(default: ground-truth)")
-    q.add_argument("--workers", type=non_negative_int, default=2,
-                   help="worker processes (default 2; 0 = run in this process)")
+    q.add_argument("--workers", type=worker_count, default=2,
+                   help=f"worker processes (default 2; 0 = run in this process; at most "
+                        f"{MAX_WORKERS})")
     q.add_argument("--background", action="store_true",
                    help="start the job in the background and return its id (refused while "
                         "$PARTGRASP_MAX_RUNNING_JOBS jobs, default 2, are queued or running)")
@@ -127,6 +130,7 @@ def cmd_jobs_list(args: argparse.Namespace) -> int:
 def cmd_jobs_cancel(args: argparse.Namespace) -> int:
     from server import jobs
 
+    bounded(args.id, "ID", 1, MAX_ID)
     s = jobs.cancel_job(store_home(args), args.id, wait=True)  # a detached runner: until gone
     print(f"job {s['id']}: {s['status']}" + (" (cancel requested)" if s["status"] == "running"
                                             else ""))
@@ -136,6 +140,7 @@ def cmd_jobs_cancel(args: argparse.Namespace) -> int:
 def cmd_jobs_resume(args: argparse.Namespace) -> int:
     from server import jobs
 
+    bounded(args.id, "ID", 1, MAX_ID)
     if args.background:
         limit = settings(args).max_running_jobs
         try:
@@ -162,8 +167,9 @@ def add_parsers(sub: Subparsers) -> None:
     c = command(jsub, "resume", cmd_jobs_resume,
                 help="resume a job whose process died (checkpointed units are kept)")
     c.add_argument("id", type=int, help="job id (partgrasp jobs list)")
-    c.add_argument("--workers", type=non_negative_int, default=2,
-                   help="worker processes (default 2; 0 = run in this process)")
+    c.add_argument("--workers", type=worker_count, default=2,
+                   help=f"worker processes (default 2; 0 = run in this process; at most "
+                        f"{MAX_WORKERS})")
     c.add_argument("--background", action="store_true",
                    help="resume it in a detached process and return at once (refused while "
                         "$PARTGRASP_MAX_RUNNING_JOBS other jobs are queued or running)")

@@ -11,12 +11,15 @@ from server.commands.common import (
     UsageError,
     add_json_option,
     add_object_option,
+    bounded,
+    checked_name,
     command,
     group,
     open_store,
     progress_bar,
     write_json,
 )
+from server.limits import MAX_COUNT, MAX_ID, MAX_SEED
 
 
 def cmd_hands_list(args: argparse.Namespace) -> int:
@@ -41,8 +44,10 @@ def cmd_hands_add(args: argparse.Namespace) -> int:
 def cmd_plan(args: argparse.Namespace) -> int:
     from server import pipeline
 
-    if not 1 <= args.grasps <= 10_000:
-        raise UsageError("--grasps must be between 1 and 10000")
+    bounded(args.grasps, "--grasps", 1, MAX_COUNT)
+    bounded(args.seed, "--seed", 0, MAX_SEED)
+    checked_name(args.part, "--part", "part name")
+    checked_name(args.hand, "--hand", "hand name")
     with open_store(args) as store:
         obj = pipeline.resolve_object(store, args.object)
         update, close = progress_bar(args.grasps, f"planning {obj.name}/{args.part}")
@@ -69,6 +74,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def cmd_render(args: argparse.Namespace) -> int:
     from server import pipeline
 
+    bounded(args.grasp, "--grasp", 1, MAX_ID)
     with open_store(args) as store:
         path = pipeline.render_grasp(
             store, pipeline.resolve_object(store, args.object).id, args.grasp, Path(args.png),
@@ -106,7 +112,8 @@ def add_parsers(sub: Subparsers) -> None:
     add_object_option(p)
     p.add_argument("--part", required=True, metavar="NAME", help="part name, e.g. handle")
     p.add_argument("--hand", required=True, metavar="HAND", help="hand name (see hands list)")
-    p.add_argument("--grasps", type=int, required=True, metavar="N", help="stable grasps wanted")
+    p.add_argument("--grasps", type=int, required=True, metavar="N",
+                   help=f"stable grasps wanted (at most {MAX_COUNT})")
     p.add_argument("--seed", type=int, default=0, help="planning seed (default 0)")
     add_json_option(p, help="write the grasps and statistics as JSON")
 
@@ -126,4 +133,5 @@ def add_parsers(sub: Subparsers) -> None:
     )
     p.add_argument("--contacts", required=True, metavar="FILE.json")
     p.add_argument("--mu", type=float, default=None, help="friction coefficient")
-    p.add_argument("--edges", type=int, default=None, help="friction cone edges (default 8)")
+    p.add_argument("--edges", type=int, default=None,
+                   help="friction cone edges (3 to 16, default 8)")

@@ -9,11 +9,13 @@ import sys
 from server.commands.common import (
     Subparsers,
     UsageError,
+    bounded,
     command,
     group,
     open_store,
     settings,
 )
+from server.limits import MAX_ID
 
 
 def add_serve_options(p: argparse.ArgumentParser) -> None:
@@ -107,6 +109,7 @@ def cmd_keys_list(args: argparse.Namespace) -> int:
 
 
 def cmd_keys_revoke(args: argparse.Namespace) -> int:
+    bounded(args.id, "ID", 1, MAX_ID)
     with open_store(args) as store:
         store.revoke_api_key(args.id)
     print(f"revoked key {args.id}")

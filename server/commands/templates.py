@@ -7,12 +7,16 @@ import argparse
 from server.commands.common import (
     Subparsers,
     add_json_option,
+    bounded,
+    checked_category,
+    checked_name,
     command,
     group,
     open_store,
     write_json,
 )
 from server.commands.jobs import add_job_options, job_params, run_job
+from server.limits import MAX_GRASPS_PER_INSTANCE, MAX_PAGE, MAX_PER_PART
 
 
 def cmd_templates_build(args: argparse.Namespace) -> int:
@@ -32,6 +36,10 @@ def cmd_templates_build(args: argparse.Namespace) -> int:
 
 
 def cmd_templates_list(args: argparse.Namespace) -> int:
+    checked_category(args.category)
+    for option, value in (("--part", args.part), ("--hand", args.hand), ("--task", args.task)):
+        checked_name(value, option, f"{option[2:]} name")
+    bounded(args.limit, "--limit", 1, MAX_PAGE)
     with open_store(args) as store:
         rows = store.query_templates(category=args.category, part=args.part, hand=args.hand,
                                      task=args.task, limit=args.limit)
@@ -135,7 +143,7 @@ def add_parsers(sub: Subparsers) -> None:
     )
     c.add_argument("--category", required=True)
     c.add_argument("--per-part", type=int, default=10, help="template candidates per part "
-                   "(default 10)")
+                   f"(default 10, at most {MAX_PER_PART})")
     c.add_argument("--optimize", action="store_true", help="Subplex on the translation")
     add_job_options(c)
     c = command(tsub, "list", cmd_templates_list,
@@ -144,7 +152,8 @@ def add_parsers(sub: Subparsers) -> None:
     c.add_argument("--part", default=None)
     c.add_argument("--hand", default=None)
     c.add_argument("--task", default=None)
-    c.add_argument("--limit", type=int, default=20)
+    c.add_argument("--limit", type=int, default=20,
+                   help=f"most templates listed (default 20, at most {MAX_PAGE})")
 
     p = command(
         sub, "evaluate", cmd_evaluate,
@@ -160,7 +169,8 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("--report", metavar="DIR", default=None,
                    help="write PNG plots and an HTML page into DIR")
     p.add_argument("--grasps-per-instance", type=int, default=2,
-                   help="grasps planned on every instance (default 2)")
+                   help=f"grasps planned on every instance (default 2, at most "
+                        f"{MAX_GRASPS_PER_INSTANCE})")
     p.add_argument("--physics", action="store_true",
                    help="also execute every collision-free transfer in pybullet's dynamics "
                         "(the protocol of planner.dynamics: close with force, lift, shake; "
@@ -183,5 +193,6 @@ def add_parsers(sub: Subparsers) -> None:
     )
     c.add_argument("--category", default="all", help="a category, or 'all' (default)")
     c.add_argument("--grasps-per-instance", type=int, default=2,
-                   help="grasps planned on every instance (default 2)")
+                   help=f"grasps planned on every instance (default 2, at most "
+                        f"{MAX_GRASPS_PER_INSTANCE})")
     add_job_options(c)

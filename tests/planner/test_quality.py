@@ -374,8 +374,12 @@ def test_quality_from_json_matches_grasp_quality_and_honours_overrides():
         (lambda d: d.update(radius=-1.0), "'radius' must be > 0"),
         (lambda d: d.update(radius="1"), "'radius' must be a number"),
         (lambda d: d.update(mu=-0.5), "'mu' must be >= 0"),
-        (lambda d: d.update(edges=2), "'edges' must be an integer >= 3"),
+        (lambda d: d.update(edges=2), "'edges' must be an integer from 3 to 16, got 2"),
         (lambda d: d.update(edges=4.5), "'edges' must be an integer"),
+        # a small file that would take minutes: 100 contacts x 32 edges in 6-D
+        (lambda d: d.update(edges=17), "'edges' must be an integer from 3 to 16, got 17"),
+        (lambda d: d.update(points=[[0.01, 0, 0]] * 33, normals=[[1, 0, 0]] * 33),
+         "'points' has 33 contacts; at most 32 are allowed"),
     ],
 )
 def test_quality_from_json_rejects_bad_input(change, match):

@@ -49,6 +49,10 @@ def test_bad_uploads_store_nothing(api):
     assert r.status_code == 422 and "unknown category 'chair'" in r.json()["detail"]
     r = _upload(api, box_ply(), name="no spaces allowed")
     assert r.status_code == 422
+    r = _upload(api, box_ply(), name="box\n")  # "$" of the old pattern let a newline through
+    assert r.status_code == 422
+    assert r.json()["detail"] == ("the object name may hold only letters, digits, '_', '.' and "
+                                  "'-' (give name=...)")
     r = _upload(api, box_ply(), units="inch")
     assert r.status_code == 422
     r = _upload(api, b"\0" * 300_000)  # above max_upload_bytes = 200 000

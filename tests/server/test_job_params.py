@@ -10,16 +10,15 @@ import pytest
 from db.store import open_store
 from planner.templates import OPT
 from server import cli, jobs
-from server.templates import (
-    JOB_KINDS,
+from server.limits import (
     MAX_BOUND_M,
     MAX_EVALUATIONS,
     MAX_GRASPS_PER_INSTANCE,
     MAX_OPT_INSTANCES,
     MAX_PER_PART,
     MAX_SEED,
-    ParamsError,
 )
+from server.templates import JOB_KINDS, ParamsError
 
 
 def test_defaults_are_filled_in():
@@ -80,6 +79,12 @@ BAD = [
     ("templates_build", {"category": "mug", "labels": ["stored"]}, "got ['stored']"),
     ("templates_build", {"category": "mug", "hand": 7}, "hand must be a name, got 7"),
     ("templates_build", {"category": "mug", "hand": ""}, "hand must be a name, got ''"),
+    # the API's name rule (planner.categories.check_name), as for every other name
+    ("templates_build", {"category": "mug", "hand": "pan da"},
+     "hand must be a name, got 'pan da' (the hand name may hold only letters, digits"),
+    ("templates_build", {"category": "mug", "hand": "x" * 200_000},
+     "(the hand name is 200000 characters long; at most 64 are allowed)"),
+    ("evaluate", {"category": "x" * 200_000}, "category must be a name, got 'xxxxxxxxxxxx"),
     ("templates_build", {"category": "mug", "maxeval": 0}, "maxeval must be a whole number"),
     ("templates_build", {"category": "mug", "bound": 0}, "bound must be a length > 0 in metres"),
     ("templates_build", {"category": "mug", "bound": math.nan}, "got nan"),
@@ -123,6 +128,7 @@ def test_bad_params_are_one_clear_value_error(kind, params, words):
     exc = info.value
     assert type(exc) is ParamsError
     assert words in str(exc)
+    assert len(str(exc)) < 400  # a 200,000-character value is quoted short
     assert str(exc) == exc.args[0]  # not quoted like a KeyError's message
     assert isinstance(exc, KeyError)  # what callers caught for an unknown category before
 
