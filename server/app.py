@@ -53,6 +53,7 @@ from server.api.deps import (
 from server.auth import HEADER, NO_KEY, authenticate
 from server.health import HealthCheck
 from server.jobs import TooManyJobs
+from server.memory import Trimmer
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -325,7 +326,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = holder
     app.state.ui_url = None  # set by server.serve when the labelling UI runs
     app.state.template_pages = PageCache()
-    app.state.heavy_slots = Slots(settings.max_heavy_requests)
+    # when the last heavy request ends, its freed memory goes back to the system
+    app.state.trimmer = Trimmer()
+    app.state.heavy_slots = Slots(settings.max_heavy_requests, on_idle=app.state.trimmer.request)
     app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes)
     app.add_middleware(HeavyGate)  # outside BodyLimit: a refused body is not even buffered
     if settings.server_timing:

@@ -4,7 +4,7 @@ bound on heavy requests."""
 from __future__ import annotations
 
 import threading
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -53,12 +53,17 @@ class Busy(Exception):
 
 
 class Slots:
-    """``n`` slots taken without waiting (thread-safe): :meth:`take` is False when none is free."""
+    """``n`` slots taken without waiting (thread-safe): :meth:`take` is False when none is free.
 
-    def __init__(self, n: int) -> None:
+    ``on_idle()`` is called each time the last slot taken is given back (the server then
+    returns the heavy requests' memory, ``server.memory.Trimmer``); it must return at once.
+    """
+
+    def __init__(self, n: int, *, on_idle: Callable[[], None] | None = None) -> None:
         self.n = int(n)
         self._free = int(n)
         self._lock = threading.Lock()
+        self._on_idle = on_idle
 
     def take(self) -> bool:
         with self._lock:
@@ -70,6 +75,9 @@ class Slots:
     def give_back(self) -> None:
         with self._lock:
             self._free = min(self._free + 1, self.n)
+            idle = self._free == self.n
+        if idle and self._on_idle is not None:
+            self._on_idle()
 
     @property
     def in_use(self) -> int:
