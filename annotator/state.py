@@ -233,6 +233,13 @@ class LabelSession:
         """The id of the segmentation this session shows (None: unsegmented)."""
         return None if self.segmentation is None else self.segmentation.id
 
+    def _require_held(self):
+        """The object row if what this session shows (segmentation and labels' version) is
+        still current, else ``VersionConflict``; call it in the transaction of the write."""
+        seg = self.segmentation
+        return self.store.require_current(self.object_id, self._held,
+                                          expected_version=None if seg is None else seg.version)
+
     def _conflict_message(self, err: VersionConflict) -> str:
         if err.current_segmentation_id != self._held:
             now = ("it has no segmentation now" if err.current_segmentation_id is None
@@ -277,8 +284,7 @@ class LabelSession:
             sdf = seg.face_sdf
         try:
             with self.store.transaction():
-                self.store.require_current(self.object_id, self._held,
-                                           expected_version=None if seg is None else seg.version)
+                self._require_held()
                 new_id = self.store.add_segmentation(
                     self.object_id, segment=face_segment, sdf=sdf,
                     params={**params, "from_segmentation": self._held},
@@ -453,12 +459,9 @@ class LabelSession:
         if self.segmentation is not None and snap.segmentation_id == self.segmentation.id:
             res = self._save_parts(snap.parts, f"undo {snap.what}", push=False)
         else:
-            seg = self.segmentation
             try:
                 with self.store.transaction():
-                    obj = self.store.require_current(
-                        self.object_id, self._held,
-                        expected_version=None if seg is None else seg.version)
+                    obj = self._require_held()
                     self.store.set_current_segmentation(
                         self.object_id, snap.segmentation_id, expected_version=obj.version)
                     old = self.store.get_segmentation(snap.segmentation_id)
